@@ -149,21 +149,25 @@ class Simulation:
         self.time.Set(0.0)
         self.step_count = 0
         self.history = []
+        self.dt_next = s.dt
+        self.easy_steps = 0
         self._initialised = True
 
     def steps(self):
-        """Generator: advance one accepted step at a time until ``end_time``."""
+        """Generator: advance one accepted step at a time until ``end_time``.
+
+        The step controller's state (``dt_next``, ``easy_steps``) lives on the simulation,
+        so that a checkpoint restores it with the fields.
+        """
         if not self._initialised:
             self.initialise()
         s = self.scene
         dt_max = s.dt
         dt_min = s.time_step.dt_min or dt_max / 1024.0
-        dt = dt_max
-        easy = 0
         targets = sorted(set(float(t) for t in s.output_times if t > 0) | {s.end_time})
         while self.t < s.end_time * (1 - 1e-12):
             next_target = next(t for t in targets if t > self.t * (1 + 1e-12) + 1e-300)
-            step_dt = min(dt, next_target - self.t)
+            step_dt = min(self.dt_next, next_target - self.t)
             if next_target - (self.t + step_dt) < 1e-9 * step_dt:
                 step_dt = next_target - self.t
             retries = 0
@@ -179,7 +183,7 @@ class Simulation:
                     retries += 1
                     failures.append(f"dt = {step_dt:.4g} s: {err}")
                     step_dt *= s.time_step.cutback
-                    easy = 0
+                    self.easy_steps = 0
                     if step_dt < dt_min:
                         raise SimulationError(
                             f"step {self.step_count + 1} at t = {self.t:.6g} s: cut below "
@@ -191,16 +195,21 @@ class Simulation:
                 self.fields["damage"].accept_history()
             self.t += step_dt
             self.step_count += 1
-            if retries:
-                dt = step_dt
-            easy = easy + 1 if retries == 0 else 0
-            if easy >= s.time_step.grow_after and dt < dt_max:
-                dt = min(dt * s.time_step.growth, dt_max)
-                easy = 0
+            self._control_step(step_dt, retries, report, dt_max)
             info = StepInfo(self.step_count, self.t, step_dt, report, retries, failures,
                             _time.perf_counter() - wall0)
             self.history.append(info)
             yield info
+
+    def _control_step(self, dt: float, retries: int, report: StepReport, dt_max: float):
+        """Next step size: keep a cut-back step, regrow after ``grow_after`` easy steps."""
+        ts = self.scene.time_step
+        if retries:
+            self.dt_next = dt
+        self.easy_steps = self.easy_steps + 1 if retries == 0 else 0
+        if self.easy_steps >= ts.grow_after and self.dt_next < dt_max:
+            self.dt_next = min(self.dt_next * ts.growth, dt_max)
+            self.easy_steps = 0
 
     def run(self, callback=None) -> list[StepInfo]:
         """Run to the end; ``callback(sim, info)`` after each step."""
