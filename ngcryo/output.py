@@ -64,10 +64,12 @@ from ngsolve import y as _Y
 from .validation.report import atomic_path, save_figure, write_csv
 
 __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_FIELDS",
-           "SCALAR_NAMES", "UNITS", "LineProfileRecorder", "VTKSeries", "contour_plot",
+           "SCALAR_NAMES", "STAGING", "UNITS", "LineProfileRecorder", "VTKSeries", "contour_plot",
            "line_profile", "project_history", "scalar_fields", "summary", "vertex_values",
            "write_summary"]
 
+#: hidden folder of a VTKSeries where VTKOutput writes before the rename into place
+STAGING = ".partial"
 #: scalar output names, in plotting order, and the field each needs
 SCALAR_NAMES = {"T": "thermal", "phi": "freezing", "d": "damage", "P11": "mechanics",
                 "P22": "mechanics", "P12": "mechanics", "P21": "mechanics",
@@ -336,6 +338,25 @@ class LineProfileRecorder:
         if self._match(float(info.time)) is not None:
             self.record(sim, info.time)
 
+    def to_arrays(self) -> dict:
+        """The recorded profiles as flat numpy arrays (for a checkpoint): ``times`` and
+        ``<k>/<key>`` for the k-th profile; :meth:`load_arrays` reads them back."""
+        out = {"times": np.array([t for t, _ in self.profiles], dtype=float)}
+        for k, (_, prof) in enumerate(self.profiles):
+            for key, values in prof.items():
+                out[f"{k}/{key}"] = np.asarray(values)
+        return out
+
+    def load_arrays(self, arrays: dict) -> None:
+        """Replace the recorded profiles by those of :meth:`to_arrays`."""
+        times = np.asarray(arrays.get("times", []), dtype=float)
+        profiles = []
+        for k, t in enumerate(times):
+            prefix = f"{k}/"
+            profiles.append((float(t), {key[len(prefix):]: np.array(v) for key, v in
+                                        arrays.items() if key.startswith(prefix)}))
+        self.profiles = profiles
+
     def _field_names(self) -> list:
         names = []
         for _, prof in self.profiles:
@@ -576,12 +597,15 @@ class VTKSeries:
 
     Notes
     -----
-    NGSolve names the files ``<folder>/fields.vtu`` for the first write and
-    ``fields_step00001.vtu``, ``fields_step00002.vtu``, ... after, in binary (appended) VTU
-    with single-precision floats. It writes ``fields.pvd`` itself only from the second write
-    on; this class (re)writes ``fields.pvd`` atomically after every write, listing all
-    written times with relative file names, so the series is readable after any number of
-    writes. H is written as its piecewise-constant projection, renewed before each write.
+    The files are ``<folder>/fields.vtu`` for the first write and ``fields_step00001.vtu``,
+    ``fields_step00002.vtu``, ... after (NGSolve's names), in binary (appended) VTU with
+    single-precision floats. Each file appears complete or not at all: ``VTKOutput`` writes
+    into the hidden staging folder ``<folder>/.partial/`` and the finished file is renamed
+    into ``<folder>``. This class (re)writes ``fields.pvd`` atomically after every write,
+    listing all written times with relative file names, so the series is readable after any
+    number of writes. H is written as its piecewise-constant projection, renewed before each
+    write. :meth:`state` / :meth:`restore` carry the list of written files through a
+    checkpoint (a resumed run continues the numbering).
     """
 
     def __init__(self, sim, folder, names=None, basename: str = "fields",
@@ -598,8 +622,10 @@ class VTKSeries:
             coefs.append(sim.quantity("u"))
             labels.append("u")
         self.labels = labels
+        self._staging = self.folder / STAGING
+        self._staging.mkdir(exist_ok=True)
         self._vtk = VTKOutput(sim.mesh, coefs=coefs, names=labels,
-                              filename=str(self.folder / basename), floatsize="single",
+                              filename=str(self._staging / basename), floatsize="single",
                               subdivision=subdivision)
         self.series: list[tuple[float, str]] = []
 
@@ -634,19 +660,56 @@ class VTKSeries:
         self._check_finite()
         if self._history is not None:
             self._history.update()
-        before = {p.name for p in self.folder.glob(f"{self.basename}*.vtu")}
-        self._vtk.Do(time=t)
-        name = self._expected_file()
-        if not (self.folder / name).exists():  # NGSolve changed its naming: take the new file
-            new = sorted((p for p in self.folder.glob(f"{self.basename}*.vtu")
-                          if p.name not in before), key=lambda p: p.stat().st_mtime)
+        self._staging.mkdir(exist_ok=True)
+        self._clear_staging()  # an earlier write killed mid-way
+        try:
+            self._vtk.Do(time=t)
+            new = sorted(self._staging.glob(f"{self.basename}*.vtu"),
+                         key=lambda p: p.stat().st_mtime)
             if not new:
                 raise RuntimeError(f"VTKSeries.write: VTKOutput wrote no {self.basename}*.vtu "
-                                   f"in {self.folder}")
-            name = new[-1].name
+                                   f"in {self._staging}")
+            name = self._expected_file()  # NGSolve's naming, also after a resume
+            os.replace(new[-1], self.folder / name)
+        finally:
+            self._clear_staging()  # VTKOutput's own .pvd (ours is below), or a partial file
         self.series.append((t, name))
         self._write_pvd()
         return self.folder / name
+
+    def state(self) -> list:
+        """The written (time [s], file name) pairs, JSON-serializable (for a checkpoint)."""
+        return [[float(t), str(name)] for t, name in self.series]
+
+    def restore(self, series) -> None:
+        """Continue the series of a checkpoint: ``series`` as returned by :meth:`state`.
+
+        .vtu files of this series not listed (written after the checkpoint by a run that was
+        then killed) are removed; the .pvd is rewritten.
+        """
+        self.series = [(float(t), str(name)) for t, name in series]
+        keep = {name for _, name in self.series}
+        for path in self.folder.glob(f"{self.basename}*.vtu"):
+            if path.name not in keep:
+                path.unlink()
+        missing = [name for name in keep if not (self.folder / name).is_file()]
+        if missing:
+            raise ValueError(f"VTKSeries.restore: files {sorted(missing)} of the checkpoint are "
+                             f"missing in {self.folder}")
+        if self.series:
+            self._write_pvd()
+        elif self.pvd.exists():
+            self.pvd.unlink()
+
+    def _clear_staging(self) -> None:
+        for stale in self._staging.iterdir():
+            stale.unlink()
+
+    def close(self) -> None:
+        """Remove the staging folder (a later :meth:`write` makes it again)."""
+        if self._staging.is_dir():
+            self._clear_staging()
+            self._staging.rmdir()
 
     def _write_pvd(self) -> None:
         root = ET.Element("VTKFile", type="Collection", version="1.0",
@@ -735,8 +798,6 @@ def summary(sim, wall_time: float | None = None) -> dict:
 def write_summary(path, data: dict) -> Path:
     """Write ``data`` as indented, strict JSON (no NaN), atomically; returns the path."""
     text = json.dumps(data, indent=2, allow_nan=False, sort_keys=False)
-    with atomic_path(path) as tmp, open(tmp, "w") as fh:
-        fh.write(text + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
+    with atomic_path(path) as tmp:
+        tmp.write_text(text + "\n")
     return Path(path)

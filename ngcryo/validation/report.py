@@ -6,18 +6,28 @@ import csv
 import os
 from pathlib import Path
 
-__all__ = ["write_csv", "save_figure", "atomic_path"]
+__all__ = ["write_csv", "save_figure", "atomic_path", "TEMP_GLOB"]
+
+
+#: pattern of the temporary files of :class:`atomic_path` (a killed writer may leave one)
+TEMP_GLOB = ".*.tmp*"
 
 
 class atomic_path:
     """Context manager yielding a temporary path that is renamed to ``path`` on success.
 
-    An interrupted write leaves the previous file (or none), never a partial one.
+    The one way ngcryo writes a file (CSV, PNG, JSON, .pvd, checkpoints). The temporary
+    file ``.<name>.tmp<pid>`` lies in the same folder (so the rename is atomic); on success
+    it is flushed to disk (``fsync``) and renamed over ``path``; on an exception it is
+    removed. An interrupted write leaves the previous file (or none), never a partial one;
+    a process killed mid-write may leave the hidden temporary file (``TEMP_GLOB``), which
+    ``ngcryo run --resume/--overwrite`` removes.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, fsync: bool = True):
         self.path = Path(path)
         self.tmp = self.path.with_name(f".{self.path.name}.tmp{os.getpid()}")
+        self.fsync = fsync
 
     def __enter__(self) -> Path:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -25,6 +35,9 @@ class atomic_path:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
+            if self.fsync:
+                with open(self.tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
             os.replace(self.tmp, self.path)
         elif self.tmp.exists():
             self.tmp.unlink()
