@@ -3,21 +3,79 @@
 Outputs in the case folder: line profiles at the paper's instants (``profiles.csv``,
 ``profiles.png``), contour plots at the end (``contours.png``), a ParaView series of all
 fields at the output instants (``vtk/``), for Case III the probe history
-(``probe.csv``), and ``summary.json`` (extremes, cost). Files are written atomically;
-an existing non-empty folder is refused unless ``overwrite`` is given.
+(``probe.csv``), ``summary.json`` (extremes, cost, ``status``), and the restart state
+(``checkpoint/``, format in :mod:`ngcryo.checkpoint`).
+
+No run lost (docs/stability.md, "No run lost"):
+
+* every file appears complete or not at all (``ngcryo.validation.report.atomic_path``;
+  VTK files are renamed into place from ``vtk/.partial/``);
+* a checkpoint is written at every output instant, every ``checkpoint_every`` steps, every
+  ``checkpoint_wall`` seconds of wall time, at an interruption and at the end; it holds the
+  simulation state and the recorders (profiles, probe, the list of VTK files, wall time),
+  so ``resume=True`` continues a killed run and writes the same final files;
+* SIGINT / SIGTERM (while ``run_case`` runs in the main thread) finish the current step,
+  write a checkpoint and the outputs so far, and raise :class:`RunInterrupted` (the CLI
+  exits with 128 + the signal number: 130, 143). A second signal aborts at once (the last
+  checkpoint stays valid);
+* an existing non-empty folder is refused unless ``overwrite`` (the earlier run's files are
+  removed first, so two runs never mix; other files are left alone) or ``resume``.
 """
 
 from __future__ import annotations
 
+import shutil
+import signal
 import sys
 import time
+import warnings
 from pathlib import Path
 
+import numpy as np
+
+from . import checkpoint
 from .cases import CASES, Case
 from .simulation import Simulation
-from .validation.report import write_csv
+from .validation.report import TEMP_GLOB, write_csv
 
-__all__ = ["run_case", "make_case"]
+__all__ = [
+    "CHECKPOINT_FOLDER",
+    "RUN_FILES",
+    "RUN_FOLDERS",
+    "RunInterrupted",
+    "make_case",
+    "run_case",
+]
+
+#: files written by :func:`run_case` (removed by ``overwrite``)
+RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "summary.json")
+#: folders written by :func:`run_case` (removed by ``overwrite``)
+RUN_FOLDERS = ("vtk", "checkpoint")
+CHECKPOINT_FOLDER = "checkpoint"
+#: default wall-time interval between checkpoints [s]
+CHECKPOINT_WALL = 300.0
+
+
+class RunInterrupted(RuntimeError):
+    """A run stopped by SIGINT or SIGTERM after writing a checkpoint and its outputs.
+
+    Attributes:
+        signum: the signal number; ``exit_status`` = 128 + signum (130 SIGINT, 143 SIGTERM).
+        out: the output folder; ``checkpoint`` the checkpoint folder in it.
+        time, step: simulated time [s] and step count at the checkpoint.
+    """
+
+    def __init__(self, signum: int, out: Path, sim_time: float, step: int):
+        self.signum = int(signum)
+        self.signal_name = signal.Signals(signum).name
+        self.exit_status = 128 + self.signum
+        self.out = Path(out)
+        self.checkpoint = self.out / CHECKPOINT_FOLDER
+        self.time, self.step = float(sim_time), int(step)
+        super().__init__(
+            f"interrupted by {self.signal_name} at t = {self.time:.6g} s (step {self.step}); "
+            f"checkpoint and outputs so far written to {str(self.out)!r}; resume with "
+            f"run_case(case, {str(self.out)!r}, resume=True)")
 
 
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None) -> Case:
@@ -34,48 +92,231 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None)
     return CASES[name](**kw)
 
 
-def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: bool = True) -> dict:
-    """Run ``case`` and write its outputs to ``out``; returns the summary."""
+# -- helpers ---------------------------------------------------------------------------------
+def _remove_temp_files(out: Path) -> None:
+    """Hidden temporary files a killed writer left (never a complete output)."""
+    for tmp in list(out.rglob(TEMP_GLOB)):
+        if tmp.is_file():
+            tmp.unlink()
+
+
+def _clear_run(out: Path) -> None:
+    """Remove an earlier run's outputs (only the names run_case writes)."""
+    for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)
+    for name in RUN_FOLDERS:
+        if (out / name).is_dir():
+            shutil.rmtree(out / name)
+    _remove_temp_files(out)
+
+
+class _Signals:
+    """SIGINT/SIGTERM set ``signum``; the run stops after the current step. A second signal
+    gets the previous handler (Ctrl-C: KeyboardInterrupt at once)."""
+
+    def __init__(self, enabled: bool, notify):
+        self.signum = None
+        self._old = {}
+        self._notify = notify
+        import threading
+
+        if enabled and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+            signal.signal(signum, self._old.get(signum, signal.SIG_DFL))
+            self._notify(f"ngcryo: {signal.Signals(signum).name} received: finishing the "
+                         "current step, then checkpoint, outputs and exit (send it again to "
+                         "abort at once)")
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
+class _Progress:
+    """tqdm bar of simulated time / end time; postfix: step size, step, Newton iterations
+    and staggered passes of the last step, retries so far. Refreshed at most every second
+    on a terminal and every 30 s otherwise (log files stay readable)."""
+
+    def __init__(self, enabled, name: str, end_time: float, start: float):
+        if enabled is None:  # auto: a terminal or a Jupyter kernel
+            enabled = sys.stderr.isatty() or "ipykernel" in sys.modules
+        self.bar = None
+        self.retries = 0
+        if not enabled:
+            return
+        with warnings.catch_warnings():  # tqdm.auto warns when ipywidgets is missing
+            warnings.simplefilter("ignore")
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=end_time, initial=start, desc=name, file=sys.stderr,
+                            mininterval=1.0 if sys.stderr.isatty() else 30.0,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.4g}/"
+                                       "{total:.4g} s [{elapsed}<{remaining}{postfix}]")
+
+    def update(self, info) -> None:
+        self.retries += info.retries
+        if self.bar is None:
+            return
+        newton = sum(int(v) for v in info.report.newton_iterations.values())
+        self.bar.set_postfix_str(f"dt {info.dt:.3g} s, step {info.step}, Newton {newton}, "
+                                 f"passes {info.report.passes}, retries {self.retries}",
+                                 refresh=False)
+        self.bar.update(info.time - self.bar.n)
+
+    def write(self, message: str) -> None:
+        if self.bar is not None:
+            self.bar.write(message, file=sys.stderr)
+        else:
+            print(message, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _matches(t: float, instants) -> bool:
+    return any(abs(t - s) <= 1e-9 * max(s, 1e-300) for s in instants)
+
+
+# -- the run ---------------------------------------------------------------------------------
+def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: bool | None = None,
+             resume: bool = False, checkpoint_every: int | None = None,
+             checkpoint_wall: float | None = CHECKPOINT_WALL, options: dict | None = None,
+             handle_signals: bool = True) -> dict:
+    """Run ``case`` and write its outputs to ``out``; returns the summary.
+
+    Parameters
+    ----------
+    case : Case
+    out : path-like
+        Output folder; an existing non-empty one is refused unless ``overwrite`` or
+        ``resume``.
+    overwrite : bool
+        Remove an earlier run's outputs in ``out`` first (other files are kept).
+    progress : bool or None
+        Progress bar on stderr; None (default): only on a terminal or in Jupyter.
+    resume : bool
+        Continue from ``out/checkpoint`` (ValueError if there is none, or if it is from
+        another scene: see :func:`ngcryo.checkpoint.fingerprint`). A complete run only
+        rewrites its outputs.
+    checkpoint_every : int, optional
+        Also checkpoint every so many steps (besides every output instant, every
+        ``checkpoint_wall`` seconds, at an interruption and at the end).
+    checkpoint_wall : float or None
+        Wall-time interval between checkpoints [s]; None or 0: no time-based checkpoints.
+    options : dict, optional
+        How the case was made (e.g. the CLI's case name, mesh size, dt, end time, --set);
+        stored in the checkpoint's metadata (``extra.run``) for ``ngcryo run --resume``.
+    handle_signals : bool
+        Catch SIGINT/SIGTERM (main thread only) as described in the module notes.
+
+    Raises
+    ------
+    RunInterrupted
+        After SIGINT/SIGTERM, with the checkpoint and the outputs so far written.
+    """
     from . import output
 
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not overwrite:
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other")
+    if checkpoint_every is not None and (isinstance(checkpoint_every, bool) or not isinstance(
+            checkpoint_every, int) or checkpoint_every < 1):
+        raise ValueError(f"checkpoint_every = {checkpoint_every!r}: must be an int >= 1 or None")
+    if checkpoint_wall is not None and not checkpoint_wall >= 0:
+        raise ValueError(f"checkpoint_wall = {checkpoint_wall!r}: must be >= 0 or None")
+    ck_dir = out / CHECKPOINT_FOLDER
+    if resume:
+        checkpoint.read_metadata(ck_dir)  # ValueError: none, foreign or other version
+    elif out.exists() and any(out.iterdir()) and not overwrite:
         raise ValueError(f"output folder {str(out)!r} exists and is not empty: pass "
-                         "overwrite=True (--overwrite) or choose another folder")
-    sim = Simulation(case.scene)  # validates the scene before anything is written
-    out.mkdir(parents=True, exist_ok=True)
-    recorder = output.LineProfileRecorder(case.line[0], case.line[1], case.instants)
-    vtk = output.VTKSeries(sim, out / "vtk")
-    probe = {"time": [], "psi_el": [], "phi": []}
+                         "overwrite=True (--overwrite), resume=True (--resume) or choose "
+                         "another folder")
     t0 = time.perf_counter()
-    sim.initialise()
-    recorder.record(sim, time=0.0)
-    vtk.write(0.0)
-    for info in sim.steps():
-        recorder(sim, info)
-        if any(abs(info.time - t) <= 1e-9 * max(t, 1e-300) for t in case.instants):
-            vtk.write(info.time)
-        if case.probe is not None:
-            pt = sim.mesh(*case.probe)
-            probe["time"].append(info.time)
-            probe["psi_el"].append(float(sim.quantity("psi_el")(pt)))
-            probe["phi"].append(float(sim.quantity("phi")(pt)))
-        if progress and (info.step % 20 == 0 or info.retries):
-            print(f"\r{case.name}: t = {info.time:.4g} / {case.scene.end_time:.4g} s, "
-                  f"dt = {info.dt:.3g} s, step {info.step}, passes {info.report.passes}, "
-                  f"retries {info.retries}, wall {time.perf_counter() - t0:.0f} s",
-                  end="", file=sys.stderr, flush=True)
-    if progress:
-        print(file=sys.stderr)
-    wall = time.perf_counter() - t0
-    recorder.write_csv(out / "profiles.csv", t_ref=case.t_R)
-    recorder.plot(out / "profiles.png", t_ref=case.t_R)
-    output.contour_plot(sim, out / "contours.png", title=f"{case.name}, t = {sim.t:.4g} s")
-    if case.probe is not None:
-        write_csv(out / "probe.csv", probe,
-                  header=f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")
-    data = output.summary(sim, wall)
-    data["case"] = case.name
-    output.write_summary(out / "summary.json", data)
-    return data
+    sim = Simulation(case.scene)  # validates the scene before anything is written
+    bar = _Progress(False, case.name, case.scene.end_time, 0.0)  # messages until the bar
+    signals = _Signals(handle_signals, lambda message: bar.write(message))
+    try:
+        if resume:
+            ck = checkpoint.load(sim, ck_dir)  # ValueError (scene mismatch) before any write
+        elif overwrite and out.exists():
+            _clear_run(out)
+        out.mkdir(parents=True, exist_ok=True)
+        _remove_temp_files(out)
+        recorder = output.LineProfileRecorder(case.line[0], case.line[1], case.instants)
+        vtk = output.VTKSeries(sim, out / "vtk")
+        probe = {"time": [], "psi_el": [], "phi": []}
+        wall_before = 0.0
+        if resume:
+            recorder.load_arrays({k[len("profiles/"):]: v for k, v in ck.extra_arrays.items()
+                                  if k.startswith("profiles/")})
+            vtk.restore(ck.extra.get("vtk", []))
+            probe = {k: [float(v) for v in ck.extra_arrays.get(f"probe/{k}", [])]
+                     for k in probe}
+            wall_before = float(ck.extra.get("wall", 0.0))
+            run_options = ck.extra.get("run", options or {})
+        else:
+            run_options = options or {}
+            sim.initialise()
+            recorder.record(sim, time=0.0)
+            vtk.write(0.0)
 
+        def save_checkpoint(complete: bool = False):
+            arrays = {f"profiles/{k}": v for k, v in recorder.to_arrays().items()}
+            arrays.update({f"probe/{k}": np.asarray(v, dtype=float) for k, v in probe.items()})
+            extra = {"case": case.name, "run": run_options, "vtk": vtk.state(),
+                     "wall": wall_before + time.perf_counter() - t0, "complete": complete}
+            checkpoint.save(sim, ck_dir, arrays, extra)
+
+        bar = _Progress(progress, case.name, case.scene.end_time, sim.t)
+        last_checkpoint, steps_since = time.perf_counter(), 0
+        try:
+            for info in sim.steps():
+                recorder(sim, info)
+                at_instant = _matches(info.time, case.instants)
+                if at_instant:
+                    vtk.write(info.time)
+                if case.probe is not None:
+                    pt = sim.mesh(*case.probe)
+                    probe["time"].append(info.time)
+                    probe["psi_el"].append(float(sim.quantity("psi_el")(pt)))
+                    probe["phi"].append(float(sim.quantity("phi")(pt)))
+                bar.update(info)
+                steps_since += 1
+                now = time.perf_counter()
+                if (at_instant or signals.signum is not None
+                        or (checkpoint_every and steps_since >= checkpoint_every)
+                        or (checkpoint_wall and now - last_checkpoint >= checkpoint_wall)):
+                    save_checkpoint()
+                    last_checkpoint, steps_since = now, 0
+                if signals.signum is not None:
+                    break
+        finally:
+            bar.close()
+        complete = sim.t >= case.scene.end_time * (1 - 1e-12)
+        if complete:  # (an interrupted run was checkpointed in the loop)
+            save_checkpoint(complete=True)
+        vtk.close()
+        wall = wall_before + time.perf_counter() - t0
+        recorder.write_csv(out / "profiles.csv", t_ref=case.t_R)
+        recorder.plot(out / "profiles.png", t_ref=case.t_R)
+        output.contour_plot(sim, out / "contours.png", title=f"{case.name}, t = {sim.t:.4g} s")
+        if case.probe is not None:
+            write_csv(out / "probe.csv", probe,
+                      header=f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")
+        data = output.summary(sim, wall)
+        data["case"] = case.name
+        data["status"] = "complete" if complete else "interrupted"
+        output.write_summary(out / "summary.json", data)
+    finally:
+        signals.restore()
+    if not complete:
+        raise RunInterrupted(signals.signum, out, sim.t, sim.step_count)
+    return data

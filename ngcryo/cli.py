@@ -1,13 +1,17 @@
 """Command line: ``ngcryo run CASE``, ``ngcryo validate NAME``, ``ngcryo list``.
 
-Exit status 2 with a one-line message for bad input (argparse and ValueError).
+Exit status 2 with a one-line message for bad input (argparse and ValueError), 1 for a run
+that stopped (SimulationError), 128 + the signal number for a run stopped by SIGINT (130) or
+SIGTERM (143) after writing its checkpoint -- the message says how to resume it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
+from pathlib import Path
 
 __all__ = ["main"]
 
@@ -25,7 +29,18 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--end-time", type=float, default=None, help="end time [s]")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override, e.g. --set G_c=1.0 (repeatable)")
-    r.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    r.add_argument("--overwrite", action="store_true",
+                   help="remove an earlier run's outputs in --out first")
+    r.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the interrupted run in DIR from its last checkpoint, with "
+                        "the options stored there (options given again must agree)")
+    r.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                   help="also checkpoint every N steps (always: at each output instant, "
+                        "every --checkpoint-wall seconds, on SIGINT/SIGTERM, at the end)")
+    r.add_argument("--checkpoint-wall", type=float, default=None, metavar="S",
+                   help="checkpoint every S seconds of wall time (default 300; 0: never)")
+    r.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (default: a bar on a terminal only)")
     v = sub.add_parser("validate", help="run one of the paper's validations (§4)")
     v.add_argument("name", choices=["stefan", "uniaxial", "sent", "all"])
     v.add_argument("--full", action="store_true", help="full size (see docs/validation.md)")
@@ -61,8 +76,34 @@ def main(argv=None) -> int:
     return 0
 
 
+def _resumed_options(args, given: dict) -> dict:
+    """The run options stored in ``--resume DIR``'s checkpoint; options given on the command
+    line must agree with them (ValueError naming the first that does not)."""
+    from . import checkpoint
+    from .case_runner import CHECKPOINT_FOLDER
+
+    if args.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    if args.out is not None and Path(args.out).resolve() != Path(args.resume).resolve():
+        raise ValueError(f"--out {args.out!r} differs from --resume {args.resume!r}: a run "
+                         "resumes in its own folder (omit --out)")
+    meta = checkpoint.read_metadata(Path(args.resume) / CHECKPOINT_FOLDER)
+    stored = dict(meta.get("extra", {}).get("run") or {})
+    if stored.get("case") != args.case:
+        raise ValueError(f"--resume {args.resume!r}: the checkpoint is of "
+                         f"{stored.get('case')!r}, not {args.case!r}")
+    for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
+                      ("set", "--set")):
+        value = given[key]
+        if value not in (None, {}) and value != stored.get(key):
+            was = "the default" if stored.get(key) is None else repr(stored.get(key))
+            raise ValueError(f"{flag} {value!r} differs from the interrupted run's {was}: a "
+                             f"resumed run keeps its options (omit {flag})")
+    return stored
+
+
 def _run(args) -> int:
-    from .case_runner import make_case, run_case
+    from .case_runner import RunInterrupted, make_case, run_case
 
     overrides = {}
     for item in args.set:
@@ -76,11 +117,29 @@ def _run(args) -> int:
     size = args.mesh_size
     if size is not None and args.case in ("case1", "case2"):
         size = int(size)
-    case = make_case(args.case, size, args.dt, args.end_time, overrides)
-    out = args.out or f"results/{args.case}"
-    summary = run_case(case, out, overwrite=args.overwrite)
+    options = {"case": args.case, "mesh_size": size, "dt": args.dt, "end_time": args.end_time,
+               "set": overrides}
+    if args.resume is not None:
+        options = _resumed_options(args, options)
+        out = args.resume
+    else:
+        out = args.out or f"results/{args.case}"
+    case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
+                     options["set"])
+    wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
+    try:
+        summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,
+                           progress=False if args.no_progress else None,
+                           checkpoint_every=args.checkpoint_every, checkpoint_wall=wall,
+                           options=options)
+    except RunInterrupted as stop:
+        print(f"ngcryo: {stop.signal_name}: stopped at t = {stop.time:.6g} s (step "
+              f"{stop.step}); checkpoint in {str(stop.checkpoint)!r}, outputs so far in "
+              f"{str(stop.out)!r}.\nngcryo: resume with: ngcryo run {args.case} --resume "
+              f"{shlex.quote(str(out))}", file=sys.stderr)
+        return stop.exit_status
     print(json.dumps(summary, indent=2))
-    print(f"wrote {out}/: profiles.csv/.png, contours.png, vtk/, summary.json")
+    print(f"wrote {out}/: profiles.csv/.png, contours.png, vtk/, summary.json, checkpoint/")
     return 0
 
 
