@@ -96,7 +96,8 @@ def _base_scene(mesh, material, end_time, dt, **kw) -> Scene:
                  groups=CASE_GROUPS, **kw)
 
 
-def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=()) -> Case:
+def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
+                 boundary_temperature=None) -> Case:
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     mesh = square_mesh(L_R, n=n)
@@ -104,25 +105,36 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=()) -> 
     end = end_time if end_time is not None else 34.2
     instants = (0.0, 0.1 * t_R, 0.2 * t_R)
     scene = _base_scene(mesh, material, end, dt,
-                        temperature={"left|right|top|bottom": T_COLD},
+                        temperature={"left|right|top|bottom": T_COLD if boundary_temperature
+                                     is None else boundary_temperature},
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
                         displacement=displacement, pins=pins, output_times=instants, name=name)
     return Case(name, scene, ((0.0, L_R / 2), (L_R, L_R / 2)), instants, t_R)
 
 
-def case1(n: int = 50, dt: float = 0.01, end_time: float | None = None, **overrides) -> Case:
-    """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200."""
+def case1(n: int = 50, dt: float = 0.01, end_time: float | None = None,
+          boundary_temperature=None, **overrides) -> Case:
+    """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
+
+    ``boundary_temperature`` [K] replaces the paper's constant T = 193 K on the whole
+    boundary: a number or a callable of time, e.g. a linear cooling ramp 273 K -> 193 K at
+    10 K/s, ``PiecewiseLinear((0.0, 8.0), (273.0, 193.0))``; None keeps 193 K.
+    """
     pins = (Pin((L_R / 2, L_R / 2), (0, 1)), Pin((L_R, L_R / 2), (1,)))
-    c = _square_case("case1", n, dt, end_time, overrides, pins=pins)
+    c = _square_case("case1", n, dt, end_time, overrides, pins=pins,
+                     boundary_temperature=boundary_temperature)
     c.description = "unconstrained freezing of a square sample"
     return c
 
 
-def case2(n: int = 50, dt: float = 0.01, end_time: float | None = None, **overrides) -> Case:
-    """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top."""
+def case2(n: int = 50, dt: float = 0.01, end_time: float | None = None,
+          boundary_temperature=None, **overrides) -> Case:
+    """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
+    ``boundary_temperature`` as in :func:`case1`."""
     disp = (DisplacementBC("bottom", 1, 0.0), DisplacementBC("top", 1, 0.02 * L_R))
     c = _square_case("case2", n, dt, end_time, overrides, displacement=disp,
-                     pins=(Pin((L_R / 2, 0.0), (0,)),))
+                     pins=(Pin((L_R / 2, 0.0), (0,)),),
+                     boundary_temperature=boundary_temperature)
     c.description = "constrained freezing of a square sample"
     return c
 
