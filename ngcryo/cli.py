@@ -45,6 +45,15 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("name", choices=["stefan", "uniaxial", "sent", "all"])
     v.add_argument("--full", action="store_true", help="full size (see docs/validation.md)")
     v.add_argument("--out", default="results/validation", help="output folder")
+    st = sub.add_parser("study", help="run a parameter study from a TOML file "
+                        "(docs/studies.md)")
+    st.add_argument("file", help="study file (TOML: case, [fixed], [axes], [metrics], [search])")
+    st.add_argument("--out", default=None, help="results folder (default results/NAME)")
+    st.add_argument("--workers", type=int, default=None,
+                    help="local processes (default: the usable cores)")
+    st.add_argument("--scheduler", default=None, metavar="ADDR",
+                    help="run on the Dask cluster at ADDR (tcp://host:8786), or 'local' for a "
+                         "Dask LocalCluster; needs ngcryo[study]")
     return p
 
 
@@ -62,6 +71,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "study":
+            return _study(args)
         names = list(VALIDATIONS) if args.name == "all" else [args.name]
         for name in names:
             summary = run_validation(name, args.out, args.full)
@@ -141,6 +152,18 @@ def _run(args) -> int:
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}/: profiles.csv/.png, contours.png, vtk/, summary.json, checkpoint/")
     return 0
+
+
+def _study(args) -> int:
+    """``ngcryo study FILE``: 0 when every run is ok, 1 when some failed (recorded)."""
+    from .study import Study
+
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers {args.workers}: must be >= 1")
+    study = Study.from_toml(args.file)
+    report = study.run(args.out, workers=args.workers, scheduler=args.scheduler)
+    print(report)
+    return 1 if report.failed else 0
 
 
 if __name__ == "__main__":
