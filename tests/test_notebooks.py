@@ -11,8 +11,10 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 
 
 def test_there_are_notebooks():
-    """The validation notebook exists (a glob that finds nothing must not pass silently)."""
-    assert any(p.name == "validation.ipynb" for p in NOTEBOOKS)
+    """The validation and parameter-study notebooks exist (a glob that finds nothing must not
+    pass silently)."""
+    names = {p.name for p in NOTEBOOKS}
+    assert {"validation.ipynb", "parameter_study.ipynb"} <= names
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
