@@ -111,6 +111,14 @@ class Scene:
             everything; default: solve every block in every step (the paper's scheme).
         compile: ``"fast"`` (NGSolve ``Compile()``), ``"real"`` (C++ via g++, for long runs)
             or ``"none"``.
+        substep: multirate time stepping. ``None`` (default): every block takes the step
+            ``dt`` (the paper's scheme). A number ``h``: the first block -- which must not
+            contain mechanics or damage, e.g. (thermal, freezing) -- is integrated over each
+            step ``dt`` by its own backward-Euler substeps of at most ``h`` (adapted to its
+            Newton counts, cut back on failure), reading the later blocks' fields from the
+            end of the previous step; the later blocks (quasi-static mechanics, damage) are
+            then solved once per step ``dt`` and staggered among themselves. Documented
+            and measured in docs/modelling-choices.md.
     """
 
     mesh: Any
@@ -132,6 +140,7 @@ class Scene:
     bounds_tol: float = 0.05
     lazy: dict[str, dict[str, float]] = field(default_factory=dict)
     compile: str = "fast"
+    substep: float | None = None
     newton: NewtonOptions = field(default_factory=NewtonOptions)
     staggered: StaggeredOptions = field(default_factory=StaggeredOptions)
     time_step: TimeStepOptions = field(default_factory=TimeStepOptions)
@@ -187,6 +196,7 @@ class Scene:
                         isinstance(tol, (int, float)) and tol >= 0):
                     raise ValueError(f"Scene.lazy[{f!r}][{sym!r}] = {tol!r}: symbol must be one "
                                      "of T, phi, u, p, d and the threshold a number >= 0")
+        self._validate_substep()
         self._validate_mesh()
         self._validate_boundaries(physics)
         self._validate_initial(physics)
@@ -198,6 +208,20 @@ class Scene:
         if sorted(grouped) != sorted(physics):
             raise ValueError(f"Scene.groups = {self.groups!r}: must contain every active field "
                              f"{list(physics)} exactly once")
+
+    def _validate_substep(self) -> None:
+        h = self.substep
+        if h is None:
+            return
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not (
+                math.isfinite(h) and 0 < h <= self.dt):
+            raise ValueError(f"Scene.substep = {h!r}: must be None or a number in "
+                             f"(0, dt = {self.dt!r}]")
+        groups = self.resolved_groups()
+        if len(groups) < 2 or {"mechanics", "damage"} & set(groups[0]):
+            raise ValueError(f"Scene.substep = {h!r} needs a first group without mechanics "
+                             f"and damage followed by other groups; groups = "
+                             f"{[list(g) for g in groups]}")
 
     def _validate_mesh(self) -> None:
         mesh = self.mesh

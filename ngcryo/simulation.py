@@ -11,6 +11,10 @@ Lifecycle (FESTIM/dream_solver style)::
 Backward Euler in time. A failed step (Newton or staggered divergence, NaN, phi or d out of
 [0, 1] beyond ``scene.bounds_tol``) is undone and retried with a smaller step; the step grows
 back after easy steps, never beyond ``scene.dt``, and always lands on the output times.
+
+Multirate (``scene.substep``): the first block (e.g. heat + freezing, whose Newton needs
+steps of ~0.01 s in the representative cases) runs its own adaptive backward-Euler substeps
+inside each step; the later, quasi-static blocks are solved once per step.
 """
 
 from __future__ import annotations
@@ -85,6 +89,7 @@ class Simulation:
         self.t = 0.0
         self.step_count = 0
         self.history: list[StepInfo] = []
+        self._step_start = None
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -151,6 +156,7 @@ class Simulation:
         self.history = []
         self.dt_next = s.dt
         self.easy_steps = 0
+        self.substep_next = s.substep
         self._initialised = True
 
     def steps(self):
@@ -220,26 +226,87 @@ class Simulation:
 
     def _try_step(self, dt: float, force: bool = False) -> StepReport:
         """One backward-Euler step; ``force`` solves lazy blocks too (output instants)."""
-        self.dt.Set(dt)
-        self.time.Set(self.t + dt)
         if self._threaded:
             with TaskManager():
-                report = self.scheme.solve_step(self.t + dt, force)
-        else:
-            report = self.scheme.solve_step(self.t + dt, force)
+                return self._solve_step(dt, force)
+        return self._solve_step(dt, force)
+
+    def _solve_step(self, dt: float, force: bool) -> StepReport:
+        t_end = self.t + dt
+        sub = None
+        if self.scene.substep is not None:
+            sub = self._substeps(self.t, t_end)
+        self.dt.Set(dt)
+        self.time.Set(t_end)
+        report = self.scheme.solve_step(t_end, force, start=0 if sub is None else 1)
+        if sub is not None:
+            name, iterations, factorizations, count = sub
+            report.newton_iterations[name] = iterations
+            report.factorizations += factorizations
+            report.substeps = count
         self._check_bounds()
         return report
 
+    def _substeps(self, t0: float, t1: float):
+        """Integrate the first block from t0 to t1 by adaptive substeps (``scene.substep``).
+
+        The substep grows by ``time_step.growth`` after a solve of at most 4 Newton
+        iterations, shrinks by 0.7 after more than 8, and is cut by ``time_step.cutback``
+        on failure; below ``substep / 1024`` the whole step fails (and is cut).
+        """
+        s, ts = self.scene, self.scene.time_step
+        block = self.blocks[0]
+        symbols = block.symbols
+        if self._step_start is None:
+            self._step_start = {sym: self.store.gf_old[sym].vec.CreateVector()
+                                for sym in symbols}
+        for sym in symbols:  # the step's start, for _undo (gf_old moves with the substeps)
+            self._step_start[sym].data = self.store.gf_old[sym].vec
+        h = min(self.substep_next, s.substep)
+        tau, count, iterations, factorizations = t0, 0, 0, 0
+        while tau < t1 - 1e-12 * max(t1, 1.0):
+            left = t1 - tau
+            h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
+            self.dt.Set(h_try)
+            self.time.Set(tau + h_try)
+            try:
+                rep = block.solve(tau + h_try, first_pass=True, force=True)
+                self._check_bounds(symbols)
+            except ConvergenceError as err:
+                for sym in symbols:
+                    self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
+                h = h_try * ts.cutback
+                if h < s.substep / 1024.0:
+                    raise ConvergenceError(
+                        f"substeps of {block.name} cut below {s.substep / 1024:.3g} s at "
+                        f"t = {tau:.6g} s: {err}", block.name, err.history) from err
+                continue
+            for sym in symbols:
+                self.store.gf_old[sym].vec.data = self.store.gf[sym].vec
+            tau += h_try
+            count += 1
+            iterations += rep.iterations
+            factorizations += rep.factorizations
+            if rep.iterations <= 4:
+                h = min(max(h, h_try) * ts.growth, s.substep)
+            elif rep.iterations > 8:
+                h = 0.7 * h_try
+        self.substep_next = h
+        return block.name, iterations, factorizations, count
+
     def _undo(self) -> None:
+        if self.scene.substep is not None and self._step_start is not None:
+            for sym, vec in self._step_start.items():
+                self.store.gf_old[sym].vec.data = vec
         self.store.restore()
         for block in self.blocks:
             block.forget_inputs()
         if "damage" in self.fields:
             self.fields["damage"].restore_history()
 
-    def _check_bounds(self) -> None:
+    def _check_bounds(self, symbols=None) -> None:
         tol = self.scene.bounds_tol
-        for sym in self.store.gf:
+        for sym in symbols or self.store.gf:
             values = self.store.gf[sym].vec.FV().NumPy()
             if not np.all(np.isfinite(values)):
                 raise BoundsError(f"{sym} has non-finite values", sym)

@@ -46,6 +46,7 @@ class StepReport:
     newton_iterations: dict = field(default_factory=dict)
     factorizations: int = 0
     changes: list = field(default_factory=list)
+    substeps: int = 0
 
 
 class StaggeredScheme:
@@ -63,18 +64,20 @@ class StaggeredScheme:
         self._diff = {s: _l2_norm_cf(store.gf[s] - self._prev[s]) for s in self.monitor}
         self._mesh = store.mesh
 
-    def solve_step(self, t: float, force: bool = False) -> StepReport:
+    def solve_step(self, t: float, force: bool = False, start: int = 0) -> StepReport:
+        """Passes over ``blocks[start:]`` until the monitored fields stop changing."""
         report = StepReport()
+        blocks = self.blocks[start:]
         for s in self.monitor:  # pass 1 is compared with the start of the step
             self._prev[s].vec.data = self.store.gf[s].vec
         for k in range(self.options.max_its):
-            for block in self.blocks:
+            for block in blocks:
                 r = block.solve(t, first_pass=(k == 0), force=force)
                 report.newton_iterations[block.name] = (
                     report.newton_iterations.get(block.name, 0) + r.iterations)
                 report.factorizations += r.factorizations
             report.passes = k + 1
-            if len(self.blocks) == 1:
+            if len(blocks) == 1:
                 return report
             change = self.change()
             report.changes.append(change)
