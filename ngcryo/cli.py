@@ -161,7 +161,12 @@ def _study(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers {args.workers}: must be >= 1")
     study = Study.from_toml(args.file)
-    report = study.run(args.out, workers=args.workers, scheduler=args.scheduler)
+    try:
+        report = study.run(args.out, workers=args.workers, scheduler=args.scheduler)
+    except KeyboardInterrupt:
+        print("ngcryo study: interrupted; every finished run is in the table, run the same "
+              "command again to continue", file=sys.stderr)
+        return 130
     print(report)
     return 1 if report.failed else 0
 

@@ -61,17 +61,30 @@ import sys
 import time
 import tomllib
 import uuid
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 from . import __version__
 from .validation.report import atomic_path
 
-__all__ = ["Study", "StudyError", "StudyReport", "Run", "RUN_PARAMETERS", "METRIC_COLUMNS",
-           "MATERIAL_PARAMETERS", "run_hash", "execute_run", "build_case", "cooling_ramp",
-           "load_results", "latest_results"]
+__all__ = [
+    "MATERIAL_PARAMETERS",
+    "METRIC_COLUMNS",
+    "RUN_PARAMETERS",
+    "Run",
+    "Study",
+    "StudyError",
+    "StudyReport",
+    "build_case",
+    "cooling_ramp",
+    "execute_run",
+    "latest_results",
+    "load_results",
+    "run_hash",
+]
 
 SQUARE_CASES = ("case1", "case2")
 ALL_CASES = ("case1", "case2", "case3", "case4")
@@ -96,8 +109,8 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
 METRIC_OPTIONS: dict[str, tuple[Any, str]] = {
     "damage_threshold": (0.5, "damaged_fraction is the area fraction where d > this, in (0, 1)"),
     "freeze_threshold": (0.5, "freeze_time is the first time the phi measure is <= this, in (0, 1)"),
-    "freeze_measure": ("mean", "phi measure for freeze_time: 'mean' (area mean), 'max' "
-                               "(frozen through), 'min'"),
+    "freeze_measure": ("mean", ("phi measure for freeze_time: 'mean' (area mean), 'max' "
+                                "(frozen through), 'min'")),
 }
 
 #: metric columns of the results table (NaN-free: a missing value is an empty cell)
@@ -124,8 +137,12 @@ class StudyError(ValueError):
 
 
 def _material_parameters() -> dict[str, str]:
-    from .parameters import (DamageParameters, ElasticParameters, FreezingParameters,
-                             ThermalParameters)
+    from .parameters import (
+        DamageParameters,
+        ElasticParameters,
+        FreezingParameters,
+        ThermalParameters,
+    )
     out = {}
     for cls in (ThermalParameters, FreezingParameters, ElasticParameters, DamageParameters):
         for f in dataclasses.fields(cls):
@@ -319,7 +336,7 @@ def execute_run(payload: dict) -> dict:
     except Exception as err:  # noqa: BLE001 - a failed run is a result, not a crash
         row["error"] = _one_line(err)
     row["wall_time"] = time.perf_counter() - t0
-    row["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    row["finished"] = datetime.now(UTC).isoformat(timespec="seconds")
     return row
 
 
@@ -358,7 +375,7 @@ class ResultsTable:
         self._fd = None
         self._lock = None
 
-    def __enter__(self) -> "ResultsTable":
+    def __enter__(self) -> ResultsTable:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = open(self.path.with_name(f".{self.path.name}.lock"), "a+")
         try:
@@ -405,12 +422,11 @@ class ResultsTable:
             self.columns = list(header) + extra
             rewrite = rewrite or bool(extra)
         if header is None or rewrite:
-            with atomic_path(self.path) as tmp:
-                with open(tmp, "w", newline="") as fh:
-                    w = csv.writer(fh, lineterminator="\n")
-                    w.writerow(self.columns)
-                    for r in rows:
-                        w.writerow([_cell(r.get(c)) for c in self.columns])
+            with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh, lineterminator="\n")
+                w.writerow(self.columns)
+                for r in rows:
+                    w.writerow([_cell(r.get(c)) for c in self.columns])
         self.rows = rows
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
 
@@ -485,6 +501,7 @@ class LocalBackend:
     def __init__(self, workers: int | None = None, threads: int = 1):
         self.workers = max(1, int(workers or _cpu_count()))
         self.threads = threads
+        self.parallelism = self.workers
 
     def __enter__(self):
         return self
@@ -562,6 +579,11 @@ class DaskBackend:
                                      "expected an address like tcp://host:8786") from err
                 self._own = [client]
         self.client = client
+        try:
+            self.parallelism = max(1, sum(w.get("nthreads", 1) for w in
+                                          client.scheduler_info()["workers"].values()))
+        except Exception:  # noqa: BLE001 - e.g. an adaptive cluster without workers yet
+            self.parallelism = max(1, workers or 1)
 
     def __enter__(self):
         return self
@@ -684,7 +706,8 @@ class StudyReport:
     failures: list = field(default_factory=list)
 
     def __str__(self) -> str:
-        text = (f"{self.runs} run(s): {self.skipped} already done, {self.executed} executed "
+        grid = f"{self.runs} grid run(s), {self.skipped} already done"
+        text = (f"{grid}; executed {self.executed}{' incl. the search' if self.search else ''} "
                 f"({self.ok} ok, {self.failed} failed) on {self.backend} in "
                 f"{self.wall_time:.1f} s; table {self.out / 'results.csv'}")
         if self.search is not None:
@@ -729,7 +752,7 @@ class Study:
 
     # -- construction --------------------------------------------------------------------
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Study":
+    def from_toml(cls, path: str | Path) -> Study:
         """Read and validate a study file; StudyError for anything that cannot run."""
         path = Path(path)
         try:
@@ -962,7 +985,7 @@ class Study:
                 if todo:
                     self._execute(backend, table, todo, report, progress)
                 if self.search:
-                    report.search = self._run_search(backend, table, report, progress, workers)
+                    report.search = self._run_search(backend, table, report, progress)
                     with atomic_path(out / "search.json") as tmp:
                         tmp.write_text(json.dumps(report.search, indent=2) + "\n")
         report.wall_time = time.perf_counter() - t0
@@ -992,12 +1015,12 @@ class Study:
                       f"({row['wall_time']:.1f} s)", file=sys.stderr, flush=True)
         return rows
 
-    def _run_search(self, backend, table: ResultsTable, report: StudyReport, progress: bool,
-                    workers) -> dict:
+    def _run_search(self, backend, table: ResultsTable, report: StudyReport,
+                    progress: bool) -> dict:
         s = self.search
         axis, metric, below = s["axis"], s["metric"], s["below"]
         t0 = time.perf_counter()
-        points = s["points"] or (workers or _cpu_count())
+        points = s["points"] or backend.parallelism
         known: dict[float, dict] = {}
 
         def lookup(values: list[float]) -> None:
@@ -1032,7 +1055,7 @@ class Study:
         sweep = sorted(self._coerced_axis(axis))
         lookup(sorted(set([lo, hi] + sweep)))
         history = []
-        verdict = {v: passes(v) for v in known}
+        verdict = {v: passes(v) for v in known if lo <= v <= hi}  # the sweep inside the bracket
         failed_values = [v for v, p in verdict.items() if p is None]
         ok_fail = sorted(v for v, p in verdict.items() if p is False)
         hi = min([hi] + ok_fail) if ok_fail else hi

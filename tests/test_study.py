@@ -18,8 +18,7 @@ import pytest
 
 from ngcryo import __version__
 from ngcryo.cli import main
-from ngcryo.study import (ResultsTable, Study, StudyError, cooling_ramp, load_results,
-                          run_hash)
+from ngcryo.study import ResultsTable, Study, StudyError, cooling_ramp, load_results, run_hash
 
 TINY = {"mesh_size": 8, "dt": 0.02, "end_time": 0.1}
 
@@ -54,9 +53,10 @@ BAD = [
     ("[fixed]\nG_c = 1.0\n[axes]\nG_c = [1.0]\n", r"both in fixed and in axes"),
     ("[metrics]\ndamage_threshold = 1.5\n", r"metrics.damage_threshold = 1.5: must be a number"),
     ("[metrics]\nfreeze_measure = \"median\"\n", r"allowed: mean, max, min"),
-    ("[search]\naxis = \"cooling_rate\"\nmetric = \"d_maximum\"\nbelow = 0.2\n"
-     "bracket = [1.0, 10.0]\n", r"search.metric = 'd_maximum': allowed: d_max"),
-    ("[search]\naxis = \"cooling_rate\"\nmetric = \"d_max\"\nbelow = 0.2\n", r"search.bracket is missing"),
+    ('[search]\naxis = "cooling_rate"\nmetric = "d_maximum"\nbelow = 0.2\nbracket = [1.0, 10.0]\n',
+     r"search.metric = 'd_maximum': allowed: d_max"),
+    ('[search]\naxis = "cooling_rate"\nmetric = "d_max"\nbelow = 0.2\n',
+     r"search.bracket is missing"),
     ("[axes\nG_c = [1.0]\n", r"not valid TOML"),
 ]
 
