@@ -29,7 +29,9 @@ from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
 
 from .geometry import kidney_curve, kidney_mesh, square_annulus_mesh, square_mesh
 from .parameters import Material, representative_cases
-from .scene import PHYSICS, DisplacementBC, Pin, Scene
+from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
+from .solvers.newton import NewtonOptions
+from .solvers.staggered import StaggeredOptions
 
 __all__ = ["Case", "PiecewiseLinear", "initial_phi", "case1", "case2", "case3", "case4",
            "CASES", "T_COLD", "L_R"]
@@ -89,11 +91,30 @@ def initial_phi(distance, L: float = L_R):
     return 0.5 * (1.0 + _tanh((80.0 / L) * (distance - 0.02 * L)))
 
 
+#: largest substep of the (T, phi) block [s]: its Newton fails for steps above ~0.02 s with
+#: these parameters (non-convex incremental potential, kinetic time ~ 1e-2 s)
+THERMAL_SUBSTEP = 0.02
+#: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
+DAMAGE_INCREMENT = 0.005
+#: Newton tolerance of the cases: fields agree with rtol = 1e-9 runs to ~1e-8 relative
+#: (Case I, 40^2, 3 s: d 3e-9, P22 2e-8) at a third of the mechanics iterations
+CASE_NEWTON = NewtonOptions(rtol=1e-6, xtol=1e-6)
+#: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d); a step
+#: where a crack runs unstably (Case IV) is accepted after 50 passes and counted in
+#: summary.json as ``unconverged_steps`` (as in the SENT validation)
+CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
+
+
 def _base_scene(mesh, material, end_time, dt, **kw) -> Scene:
+    """Scene of a representative case with the multirate step control of the cases:
+    (T, phi) substeps of at most ``THERMAL_SUBSTEP``, mechanics and damage steps of at most
+    ``dt`` sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
     instants = kw.pop("output_times")
+    dt = min(dt, end_time)  # dt is the largest step; a short run is one step at most
     return Scene(mesh=mesh, material=material, physics=PHYSICS, end_time=end_time, dt=dt,
                  output_times=tuple(t for t in instants if t <= end_time),
-                 groups=CASE_GROUPS, **kw)
+                 groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON, staggered=CASE_STAGGERED,
+                 time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT}), **kw)
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
@@ -112,7 +133,7 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
     return Case(name, scene, ((0.0, L_R / 2), (L_R, L_R / 2)), instants, t_R)
 
 
-def case1(n: int = 50, dt: float = 0.01, end_time: float | None = None,
+def case1(n: int = 40, dt: float = 0.25, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
 
@@ -127,7 +148,7 @@ def case1(n: int = 50, dt: float = 0.01, end_time: float | None = None,
     return c
 
 
-def case2(n: int = 50, dt: float = 0.01, end_time: float | None = None,
+def case2(n: int = 40, dt: float = 0.25, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
     ``boundary_temperature`` as in :func:`case1`."""
@@ -147,7 +168,7 @@ def freeze_thaw_protocol(T_m: float, period: float):
     return outer, inner
 
 
-def case3(maxh: float = L_R / 50, dt: float = 0.01, end_time: float | None = None,
+def case3(maxh: float = L_R / 40, dt: float = 0.25, end_time: float | None = None,
           period: float = 8.55, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m."""
     overrides = {"beta": 8e-3, **overrides}
@@ -190,7 +211,7 @@ def _boundary_distance(mesh, side: float):
     return gf
 
 
-def case4(maxh: float = L_R / 80, dt: float = 0.005, end_time: float | None = None,
+def case4(maxh: float = L_R / 40, dt: float = 0.05, end_time: float | None = None,
           **overrides) -> Case:
     """Case IV (§5.4): kidney-like shape, T = 193 K and u = 0 on the whole boundary;
     G_c = 1 N/m, mu = 1 kPa (K = 1 MPa), beta = 8e-3 J/m, end tau = 0.00712 (~1.22 s)."""

@@ -739,7 +739,8 @@ def summary(sim, wall_time: float | None = None) -> dict:
     ``P22_abs_max``, ``P12_abs_max`` [Pa], ``psi_el_max`` and ``H_max`` [J/m^3] (H over its
     quadrature-point values, exact), present only when the field is active. Cost counters
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
-    block), ``factorizations``, ``retries``, ``step_wall`` [s]; plus ``time`` (simulated,
+    block), ``factorizations``, ``retries``, ``substeps`` (multirate (T, phi) substeps),
+    ``unconverged_steps`` (steps accepted at the staggered pass limit), ``step_wall`` [s]; plus ``time`` (simulated,
     [s]) and ``wall_time`` [s] as given.
 
     Parameters
@@ -789,6 +790,8 @@ def summary(sim, wall_time: float | None = None) -> dict:
         "newton_iterations": newton,
         "factorizations": int(sum(i.report.factorizations for i in sim.history)),
         "retries": int(sum(i.retries for i in sim.history)),
+        "substeps": int(sum(getattr(i.report, "substeps", 0) for i in sim.history)),
+        "unconverged_steps": int(sum(not i.report.converged for i in sim.history)),
         "step_wall": float(sum(i.wall for i in sim.history)),
         "wall_time": None if wall_time is None else float(wall_time),
     })

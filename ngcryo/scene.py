@@ -65,12 +65,18 @@ class TimeStepOptions:
         growth: factor applied after ``grow_after`` consecutive successful steps, up to the
             scene's dt.
         dt_min: smallest step [s] before the run stops with a diagnostic; default dt / 1024.
+        target_change: symbol -> wanted largest nodal change per step, e.g. ``{"d": 0.01}``:
+            the next step is scaled by ``0.9 * target / change`` (between ``cutback`` and
+            ``growth``), so steps are short while damage grows and long once it has
+            settled; a step whose change exceeds twice its target is redone shorter.
+            Only for fields outside a substepped first block.
     """
 
     cutback: float = 0.5
     growth: float = 1.5
     grow_after: int = 3
     dt_min: float | None = None
+    target_change: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         if not (0 < self.cutback < 1):
@@ -79,6 +85,11 @@ class TimeStepOptions:
             raise ValueError(f"TimeStepOptions.growth = {self.growth!r}: must be >= 1")
         if self.dt_min is not None and not self.dt_min > 0:
             raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be > 0")
+        for sym, target in dict(self.target_change).items():
+            if sym not in ("T", "phi", "u", "p", "d") or isinstance(target, bool) or not (
+                    isinstance(target, (int, float)) and target > 0):
+                raise ValueError(f"TimeStepOptions.target_change[{sym!r}] = {target!r}: the "
+                                 "symbol must be one of T, phi, u, p, d and the target > 0")
 
 
 @dataclass

@@ -183,6 +183,14 @@ class Simulation:
                 try:
                     lands = next_target - (self.t + step_dt) <= 1e-9 * step_dt
                     report = self._try_step(step_dt, force=lands)
+                    change = self._change_ratio()
+                    # redo a step that overshot its target; the initial jump of d (the
+                    # frozen layer of the initial data) is thereby taken with the smallest
+                    # step, dt_min: H is a maximum over time, and the response right after
+                    # t = 0 is its largest (a coarse first step loses 15 % of d, Case I)
+                    if change > 2.0 and step_dt * s.time_step.cutback >= dt_min:
+                        raise ConvergenceError(
+                            f"change {change:.3g} x time_step.target_change", "step control")
                     break
                 except ConvergenceError as err:
                     self._undo()
@@ -201,15 +209,36 @@ class Simulation:
                 self.fields["damage"].accept_history()
             self.t += step_dt
             self.step_count += 1
-            self._control_step(step_dt, retries, report, dt_max)
+            self._control_step(step_dt, retries, change, dt_max)
             info = StepInfo(self.step_count, self.t, step_dt, report, retries, failures,
                             _time.perf_counter() - wall0)
             self.history.append(info)
             yield info
 
-    def _control_step(self, dt: float, retries: int, report: StepReport, dt_max: float):
-        """Next step size: keep a cut-back step, regrow after ``grow_after`` easy steps."""
+    def _change_ratio(self) -> float:
+        """Largest (nodal change in this step / ``time_step.target_change``); 0 if unset."""
+        ratio = 0.0
+        for sym, target in self.scene.time_step.target_change.items():
+            if sym in self.store.gf:
+                diff = self.store.gf[sym].vec.FV().NumPy() - self.store.gf_old[sym].vec.FV().NumPy()
+                ratio = max(ratio, float(np.max(np.abs(diff), initial=0.0)) / target)
+        return ratio
+
+    def _control_step(self, dt: float, retries: int, change: float, dt_max: float):
+        """Next step size.
+
+        Without ``target_change``: keep a cut-back step, regrow by ``growth`` after
+        ``grow_after`` easy steps. With it: scale the step by 0.9 target / change, limited to
+        [cutback, growth] (and to the step that just succeeded after a retry).
+        """
         ts = self.scene.time_step
+        if ts.target_change:
+            factor = ts.growth if change == 0.0 else min(ts.growth, max(ts.cutback,
+                                                                         0.9 / change))
+            if retries:
+                factor = min(factor, 1.0)
+            self.dt_next = min(dt * factor, dt_max)
+            return
         if retries:
             self.dt_next = dt
         self.easy_steps = self.easy_steps + 1 if retries == 0 else 0

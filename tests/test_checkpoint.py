@@ -28,6 +28,7 @@ import pytest
 
 from ngcryo import Simulation, checkpoint, output
 from ngcryo.case_runner import make_case, run_case
+from ngcryo.scene import TimeStepOptions
 from ngcryo.validation import report
 
 N, DT = 8, 0.01
@@ -38,6 +39,7 @@ def _scene(end_time=0.06, reuse=True, **overrides):
     scene = make_case("case1", mesh_size=N, dt=DT, end_time=end_time, **(
         {"overrides": overrides} if overrides else {})).scene
     scene.newton = dataclasses.replace(scene.newton, reuse_factorization=reuse)
+    scene.time_step = TimeStepOptions()  # fixed steps of DT (no damage-increment control)
     return scene
 
 
@@ -244,6 +246,7 @@ def _compare_runs(a, b, tol=1e-7):
 def _instant_case(end_time):
     """Case I with output instants inside the short run (VTK files and profiles mid-run)."""
     case = make_case("case1", mesh_size=N, dt=DT, end_time=end_time)
+    case.scene.time_step = TimeStepOptions()  # fixed steps of DT: the step numbers below
     case.instants = (0.0, 0.05, 0.1)
     case.scene.output_times = case.instants
     return case

@@ -10,7 +10,8 @@ written as the backward-Euler incremental potential
 whose stationarity in phi is the equation above: the elastic energy's derivative at fixed F
 is exactly the paper's mechanical coupling pbar dJ^ph/dphi (paper eq. stress_power_alternative),
 so the coupling term comes from NGSolve's differentiation of the same psi_el that mechanics
-minimizes. Natural (zero-flux) boundary conditions on phi (paper §5).
+minimizes -- of its phi-dependent part (``MechanicsField.phase_energy``), which differs from
+psi_el by a function of (F, p, d) only and has the same phi-derivative. Natural (zero-flux) boundary conditions on phi (paper §5).
 
 p(phi) is evaluated at clamp(phi, 0, 1): with the paper's parameters the barrier f0 is tiny
 against the latent driving force, and an undershoot below 0 would otherwise run away
@@ -57,6 +58,6 @@ class FreezingField(Field):
             "gradient": (0.5 * fr.beta * (grad_phi * grad_phi), dx),
         }
         if "mechanics" in ctx.active:
-            terms["elastic"] = (ctx.extras["fields"]["mechanics"].stored_energy(state, ctx),
+            terms["elastic"] = (ctx.extras["fields"]["mechanics"].phase_energy(state, ctx),
                                 local)
         return terms

@@ -81,6 +81,31 @@ class MechanicsField(Field):
         return degradation(state["d"], ctx.material.damage) * self.undegraded_energy(
             state, ctx, grad_u, mixed=True)
 
+    def phase_energy(self, state: State, ctx: Context):
+        """The part of psi_el that depends on phi and T -- psi_el minus a function of
+        (F, p, d) only -- for the freezing equation's mechanical driving force.
+
+        The eigenstrain is isotropic, F^ph = lambda 1 with lambda = 1 + eps^T(phi, T), so
+        Ibar_1 of F^e = F / lambda equals that of F and only ln J^e = ln J - 3 ln lambda
+        carries phi and T (2D plane strain and 3D alike, see ``_embedded_invariants``):
+
+        * mixed neo-Hooke:  g_d p ln J^e  ->  -3 g_d p ln lambda  (paper eq. phi_evol's
+          pbar dJ^ph/dphi term, exactly);
+        * displacement neo-Hooke:  g_d K/2 (ln J - 3 ln lambda)^2;
+        * linear model: the full energy.
+
+        Exact, and about 4x cheaper in the (T, phi) block than differentiating psi_el.
+        """
+        el = ctx.material.elastic
+        if el.model == "linear":
+            return self.stored_energy(state, ctx)
+        g = degradation(state["d"], ctx.material.damage)
+        ln_lam = log(1.0 + self.eigenstrain(state, ctx))
+        if self.formulation == "mixed":
+            return -3.0 * g * state["p"] * ln_lam
+        ln_J = log(Det(Id(self.dim) + state.grad("u")))
+        return 0.5 * g * el.K * (ln_J - 3.0 * ln_lam) ** 2
+
     def first_piola(self, state: State, ctx: Context):
         """First Piola--Kirchhoff stress P = d psi_el / dF (by NGSolve's differentiation)."""
         grad_u = CoefficientFunction(state.grad("u"))

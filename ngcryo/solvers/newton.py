@@ -8,7 +8,7 @@ residual form); nothing here knows the physics. Conventions (NGSOLVE-NOTES):
   large boundary step does not invert the boundary elements.
 * The residual of ``Apply`` contains the Dirichlet rows; norms use the free dofs only.
 * Convergence per symbol: ``|r_s| <= rtol |r_s^0|`` or ``max |du_s| <= xtol * scale_s``,
-  where ``r_s^0`` is the first residual of this solve and ``scale_s`` the symbol's typical
+  where ``r_s^0`` is the largest residual of the symbol in this solve (usually the first) and ``scale_s`` the symbol's typical
   magnitude (T_m for temperature, 1 for phase fields, the body size for displacement).
 """
 
@@ -57,8 +57,14 @@ class NewtonReport:
     residuals: list = field(default_factory=list)
 
 
-def _norms(vec_np, free, ranges):
-    return [float(np.linalg.norm(vec_np[r][free[r]])) for r in ranges]
+def _norms(vec_np, free_index):
+    """Euclidean norm of the free entries of each symbol (``free_index``: one index array
+    per symbol)."""
+    out = []
+    for idx in free_index:
+        v = vec_np[idx]
+        out.append(math.sqrt(float(np.dot(v, v))))
+    return out
 
 
 def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOptions,
@@ -90,6 +96,11 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         free = np.array(list(freedofs), dtype=bool)
         if cache is not None:
             cache["free"] = free
+    free_index = cache.get("free_index") if cache is not None else None
+    if free_index is None:
+        free_index = [np.flatnonzero(free[r]) + r.start for r in ranges]
+        if cache is not None:
+            cache["free_index"] = free_index
     report = NewtonReport()
 
     if dirichlet_target is not None:
@@ -106,7 +117,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     fresh_needed = not (reuse and cache.get("inverse") is not None and _chord_pays(cache))
     for it in range(options.max_its):
         rn = r.FV().NumPy()
-        norms = _norms(rn, free, ranges)
+        norms = _norms(rn, free_index)
         report.residuals.append(norms)
         if not all(math.isfinite(n) for n in norms):
             raise ConvergenceError(f"Newton ({name}): non-finite residual at iteration {it}: "
@@ -116,6 +127,10 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 max(n, n_ref) for n, n_ref in zip(norms, reference_norms)]
             may_stop = reference_norms is not None
         else:
+            # relative to the largest residual of the solve: a symbol whose first residual
+            # is round-off (e.g. the displacement of an isotropic eigenstrain at F = I, before
+            # the pressure is solved) is measured against the residual it really has
+            norms0 = [max(n, n0) for n, n0 in zip(norms, norms0)]
             may_stop = True
         if may_stop and not lifting and all(n <= options.rtol * n0 or n == 0.0
                                             for n, n0 in zip(norms, norms0)):
@@ -123,6 +138,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             return report
 
         fresh = fresh_needed
+        first_fresh = fresh and report.factorizations == 0
         t0 = time.perf_counter()
         if fresh:
             inv = _factorize(a, w, freedofs, inverse, cache)
@@ -151,7 +167,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         for _ in range(options.max_backtracks if fresh else 1):
             w_trial.data = w + alpha * du
             a.Apply(w_trial, r)
-            trial_norms = _norms(r.FV().NumPy(), free, ranges)
+            trial_norms = _norms(r.FV().NumPy(), free_index)
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
@@ -163,7 +179,10 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             else:  # a stale tangent must contract the residual, or it is dropped
                 factor = options.max_chord_rate
             decrease = trial_merit <= factor * merit or trial_work <= factor * work
-            if finite and (decrease or small or (first_lift and fresh)):
+            # the first full step of a solve is the linear response to the step's load
+            # increment (like the Dirichlet lifting): taken whenever it is finite, since the
+            # residual it starts from may be round-off in one symbol (Case IV: u at F = I)
+            if finite and (decrease or small or (fresh and (first_lift or first_fresh))):
                 accepted = True
                 break
             alpha *= 0.5

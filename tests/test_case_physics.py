@@ -1,0 +1,131 @@
+"""Physical checks of the representative cases (paper §5) at CI size.
+
+Each assertion is a statement of the paper's §5 turned into a number, on coarse meshes
+(12 x 12 squares, annulus and kidney at maxh = L_R/16) over the paper's full time spans
+(Cases I-III) -- coarse, but the statements are about the model, not the resolution. The
+laws every case must obey (0 <= phi, d <= 1, d never decreases, no NaN) are checked at
+every step of every run.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from ngcryo import Simulation
+from ngcryo.case_runner import make_case
+from ngcryo.cases import L_R
+from ngcryo.output import summary
+
+BOUND_TOL = 1e-6  #: phi, d may leave [0, 1] by round-off only
+
+
+class Run:
+    """A case run to its end with per-step records and the step-wise invariants checked."""
+
+    def __init__(self, name, size, end_time=None, **overrides):
+        self.case = make_case(name, mesh_size=size, end_time=end_time, overrides=overrides)
+        self.sim = Simulation(self.case.scene)
+        self.records = []
+        d_prev = None
+        for info in self.sim.steps():
+            phi = self.sim.store.gf["phi"].vec.FV().NumPy()
+            d = self.sim.store.gf["d"].vec.FV().NumPy()
+            for name_, v in (("phi", phi), ("d", d)):
+                assert np.all(np.isfinite(v)), f"{name_} not finite at t = {info.time}"
+                assert v.min() >= -BOUND_TOL and v.max() <= 1 + BOUND_TOL, (
+                    f"{name_} in [{v.min()}, {v.max()}] at t = {info.time}")
+            if d_prev is not None:  # irreversibility, nodally
+                assert np.all(d >= d_prev - 1e-12), f"d decreased at t = {info.time}"
+            d_prev = d.copy()
+            rec = summary(self.sim)
+            rec["t"] = info.time
+            rec["H_max"] = float(self.sim.fields["damage"].history.vec.FV().NumPy().max())
+            if self.case.probe is not None:
+                pt = self.sim.mesh(*self.case.probe)
+                rec["psi_probe"] = float(self.sim.quantity("psi_el")(pt))
+                rec["phi_probe"] = float(self.sim.quantity("phi")(pt))
+            self.records.append(rec)
+
+    def series(self, key):
+        return np.array([r["t"] for r in self.records]), np.array([r[key] for r in
+                                                                     self.records])
+
+    def at(self, t):
+        """Record of the step that ends at time t (an output instant, hit exactly)."""
+        rec = min(self.records, key=lambda r: abs(r["t"] - t))
+        assert abs(rec["t"] - t) <= 1e-9 * max(t, 1.0)
+        return rec
+
+
+@pytest.fixture(scope="module")
+def case1_full():
+    return Run("case1", 12)
+
+
+@pytest.fixture(scope="module")
+def case2_full():
+    return Run("case2", 12)
+
+
+@pytest.fixture(scope="module")
+def case3_full():
+    return Run("case3", L_R / 16)
+
+
+def _stress_peak(run):
+    return max(max(r["P11_abs_max"], r["P22_abs_max"]) for r in run.records)
+
+
+def test_case1_stresses_relax_but_damage_stays(case1_full):
+    """Case I, §5.1: once the sample has frozen through (tau = 0.2) the stresses have relaxed
+    to below 10 % of their peak during freezing, while the damage reached at the peak
+    remains (irreversibility): d_max(end) >= d_max(at the stress peak)."""
+    run = case1_full
+    end = run.records[-1]
+    assert end["phi_max"] < 0.01  # frozen through
+    peak = _stress_peak(run)
+    end_stress = max(end["P11_abs_max"], end["P22_abs_max"])
+    assert end_stress < 0.1 * peak, (end_stress, peak)
+    t_peak = max(run.records, key=lambda r: max(r["P11_abs_max"], r["P22_abs_max"]))
+    assert end["d_max"] >= t_peak["d_max"] > 0.05
+
+
+def test_case2_constrained_stress_stays_and_damage_similar(case1_full, case2_full):
+    """Case II, §5.2: with u_2 prescribed on top and bottom, P22 stays non-zero and
+    non-uniform at the end (unlike Case I), and the peak damage is similar to Case I's
+    (within 25 %)."""
+    sim = case2_full.sim
+    (x0, y0), (x1, _) = case2_full.case.line
+    xs = np.linspace(x0 + 1e-6, x1 - 1e-6, 101)
+    P = np.asarray(sim.quantity("P")(sim.mesh(xs, y0 + 0 * xs))).reshape(len(xs), -1)
+    p22 = P[:, 3]
+    end1 = case1_full.records[-1]
+    end2 = case2_full.records[-1]
+    assert np.mean(np.abs(p22)) > 5 * end1["P22_abs_max"]  # held by the constraint
+    print("Case II P22 along the line at the end:", np.round(p22[::10], 2))
+    assert np.ptp(p22) > 0.03 * np.mean(np.abs(p22))  # non-uniform (7 % measured at 12^2)
+    assert abs(end2["d_max"] - end1["d_max"]) < 0.25 * end1["d_max"]
+
+
+def test_case3_damage_from_freezing_not_thawing(case3_full):
+    """Case III, §5.3: damage is induced while freezing (A-C) but not while thawing (C-E):
+    max d and the history field max H at the end equal their values at C (tau_C = P/2)
+    within 1 % (d) and 5 % (H), while d grew by > 0.05 before C."""
+    run = case3_full
+    period = run.case.scene.end_time
+    at_c, end = run.at(period / 2), run.records[-1]
+    assert at_c["d_max"] > 0.05
+    assert end["d_max"] - at_c["d_max"] <= 0.01 * at_c["d_max"]
+    assert end["H_max"] <= 1.05 * at_c["H_max"]
+
+
+def test_case3_front_passes_probe_while_freezing(case3_full):
+    """Case III: the inward freezing front crosses the probe (-0.375, 0) L_R during the
+    cooling phase A-C, and the thaw brings phi at the probe back up after C."""
+    run = case3_full
+    period = run.case.scene.end_time
+    t, phi = run.series("phi_probe")
+    crossing = t[np.argmax(phi < 0.5)]
+    assert 0 < crossing < period / 2
+    assert phi[-1] > phi[np.argmin(np.abs(t - period / 2))]
