@@ -1,6 +1,6 @@
 """Work-precision benchmarks: error against an independent truth versus wall time.
 
-    python -m benchmarks run stefan [--quick] [--repeats 3] [--out benchmarks/results]
+    python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
@@ -36,7 +36,66 @@ def _stefan_run(M, n, dt):
             "front": r["front"][-1]}
 
 
+def _case1_configs(quick: bool):
+    """Time-stepping strategies for Case I on one mesh (the error is the time error)."""
+    n, end = (24, 2.0) if quick else (40, 3.0)
+    base = dict(n=n, end_time=end)
+    return [("single rate dt=0.01", dict(base, mode="single", dt=0.01)),
+            ("multirate fixed step 0.05", dict(base, mode="fixed", dt=0.05)),
+            ("multirate d-target 0.005 (default)", dict(base, mode="target", target=0.005)),
+            ("multirate d-target 0.0025", dict(base, mode="target", target=0.0025))]
+
+
+_CASE1_REFERENCE: dict = {}
+
+
+def _case1_scene(n, end_time, mode, dt=0.25, target=0.005):
+    import dataclasses
+
+    from ngcryo.cases import case1
+    from ngcryo.scene import TimeStepOptions
+
+    scene = case1(n=n, dt=dt, end_time=end_time).scene
+    if mode == "single":
+        return dataclasses.replace(scene, substep=None, time_step=TimeStepOptions())
+    if mode == "fixed":
+        return dataclasses.replace(scene, time_step=TimeStepOptions())
+    return dataclasses.replace(scene, time_step=TimeStepOptions(target_change={"d": target}))
+
+
+def _case1_profile(scene):
+    import numpy as np
+
+    from ngcryo import Simulation
+    from ngcryo.cases import L_R
+
+    sim = Simulation(scene)
+    sim.run()
+    xs = np.linspace(0.0, L_R, 201)
+    d = np.asarray(sim.quantity("d")(sim.mesh(xs, 0.5 * L_R + 0 * xs))).ravel()
+    return d, sim.step_count
+
+
+def _case1_run(n, end_time, mode, dt=0.25, target=0.005):
+    """Max d on the line X2 = L_R/2 vs a single-rate run with dt = 0.0025 s (same mesh)."""
+    import numpy as np
+
+    key = (n, end_time)
+    if key not in _CASE1_REFERENCE:  # computed once per benchmark run, not timed
+        _CASE1_REFERENCE[key] = _case1_profile(_case1_scene(n, end_time, "single",
+                                                            dt=0.0025))[0]
+    ref = _CASE1_REFERENCE[key]
+    d, steps = _case1_profile(_case1_scene(n, end_time, mode, dt, target))
+    return {"error": abs(d.max() / ref.max() - 1.0), "steps": steps,
+            "profile_error": float(np.max(np.abs(d - ref)) / ref.max()),
+            "d_max": float(d.max()), "d_max_reference": float(ref.max())}
+
+
 BENCHMARKS = {
+    "case1": (_case1_configs, _case1_run,
+              "Case I time stepping (one mesh): max d on the line X2 = L_R/2 against a "
+              "single-rate run with dt = 0.0025 s on the same mesh; --quick: 24^2 to 2 s, "
+              "else 40^2 to 3 s (the phase where d grows)"),
     "stefan": (_stefan_configs, _stefan_run,
                "front position at tau = 1 vs the Neumann solution (paper 4.3), M = 1e-6; "
                "the error includes the diffuse-interface model error (~0.6 %), so the "
@@ -96,12 +155,18 @@ def _append_results(name, rows, what, quick, repeats) -> None:
              f"{what}.\n",
              f"Command: `{cmd}`; machine: {platform.machine()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}, NGSolve {ngsolve.__version__}; "
-             f"medians of {repeats} runs.\n",
-             "| config | wall median [s] | min | max | error | steps |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             f"medians of {repeats} runs.\n"]
+    standard = ("config", "wall_median_s", "wall_min_s", "wall_max_s", "error", "steps")
+    extra = [k for k in rows[0] if k not in standard]
+    lines += ["| config | wall median [s] | min | max | error | steps | " +
+              "".join(f"{k} | " for k in extra),
+              "| --- " * (6 + len(extra)) + "|"]
     for r in rows:
+        cells = "".join(f"{r[k]:.4g} | " if isinstance(r[k], float) else f"{r[k]} | "
+                        for k in extra)
         lines.append(f"| {r['config']} | {r['wall_median_s']:.2f} | {r['wall_min_s']:.2f} | "
-                     f"{r['wall_max_s']:.2f} | {r['error']:.3e} | {r.get('steps', '')} |")
+                     f"{r['wall_max_s']:.2f} | {r['error']:.3e} | {r.get('steps', '')} | "
+                     + cells)
     with open(HERE / "RESULTS.md", "a") as fh:
         fh.write("\n".join(lines) + "\n")
 

@@ -28,7 +28,7 @@ import numpy as np
 from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
 
 from .geometry import kidney_curve, kidney_mesh, square_annulus_mesh, square_mesh
-from .parameters import Material, representative_cases
+from .parameters import representative_cases
 from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions

@@ -184,11 +184,14 @@ class Simulation:
                     lands = next_target - (self.t + step_dt) <= 1e-9 * step_dt
                     report = self._try_step(step_dt, force=lands)
                     change = self._change_ratio()
-                    # redo a step that overshot its target; the initial jump of d (the
-                    # frozen layer of the initial data) is thereby taken with the smallest
-                    # step, dt_min: H is a maximum over time, and the response right after
-                    # t = 0 is its largest (a coarse first step loses 15 % of d, Case I)
-                    if change > 2.0 and step_dt * s.time_step.cutback >= dt_min:
+                    # redo a step that overshot its target, down to dt_max / 64: the
+                    # initial jump of d (the frozen layer of the initial data) is thereby
+                    # taken with a short step -- H is a maximum over time and the response
+                    # right after t = 0 its largest (a coarse first step loses 15 % of d in
+                    # Case I) -- while a crack that runs at fixed load (unstable growth,
+                    # Case IV) is accepted rather than cut forever
+                    if change > 2.0 and step_dt * s.time_step.cutback >= max(dt_min,
+                                                                             dt_max / 64):
                         raise ConvergenceError(
                             f"change {change:.3g} x time_step.target_change", "step control")
                     break
@@ -229,7 +232,8 @@ class Simulation:
 
         Without ``target_change``: keep a cut-back step, regrow by ``growth`` after
         ``grow_after`` easy steps. With it: scale the step by 0.9 target / change, limited to
-        [cutback, growth] (and to the step that just succeeded after a retry).
+        [cutback, growth] (and to the step that just succeeded after a retry), and not below
+        dt_max / 64 (damage that grows at fixed load is not slowed by shorter steps).
         """
         ts = self.scene.time_step
         if ts.target_change:
@@ -237,7 +241,8 @@ class Simulation:
                                                                          0.9 / change))
             if retries:
                 factor = min(factor, 1.0)
-            self.dt_next = min(dt * factor, dt_max)
+            # the damage control does not shrink the step below dt_max / 64 (see steps())
+            self.dt_next = min(max(dt * factor, min(dt, dt_max / 64)), dt_max)
             return
         if retries:
             self.dt_next = dt

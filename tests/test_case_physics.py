@@ -7,8 +7,6 @@ laws every case must obey (0 <= phi, d <= 1, d never decreases, no NaN) are chec
 every step of every run.
 """
 
-import math
-
 import numpy as np
 import pytest
 

@@ -16,20 +16,12 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbclient import NotebookClient
-from nbclient.exceptions import CellExecutionError
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 CASE_NOTEBOOKS = ("case1.ipynb", "case2.ipynb", "case3.ipynb", "case4.ipynb")
 #: notebooks that fail for a reason outside the notebook; strict: a fix turns the test red
 #: until the mark is removed
-KNOWN_FAILURES = {
-    "case4.ipynb": pytest.mark.xfail(
-        raises=CellExecutionError, strict=True,
-        reason="Case IV (clamped kidney, mixed u-p) fails its first step at every mesh size: "
-               "the mechanics residual starts with u ~ 1e-16, p ~ 1e-7, the full Newton step "
-               "raises it more than max_growth = 10x and the line search creeps; with "
-               "NewtonOptions(max_growth=1e8) the case runs"),
-}
+KNOWN_FAILURES: dict = {}
 WIDGET = "application/vnd.jupyter.widget-view+json"
 BOUNDS_TOL = 0.05  # Scene.bounds_tol of the cases: phi, d may leave [0, 1] by this much
 

@@ -138,7 +138,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             return report
 
         fresh = fresh_needed
-        first_fresh = fresh and report.factorizations == 0
+        first_fresh = fresh and report.factorizations == 0 and reference_norms is None
         t0 = time.perf_counter()
         if fresh:
             inv = _factorize(a, w, freedofs, inverse, cache)
