@@ -18,6 +18,9 @@ No run lost (docs/stability.md, "No run lost"):
   write a checkpoint and the outputs so far, and raise :class:`RunInterrupted` (the CLI
   exits with 128 + the signal number: 130, 143). A second signal aborts at once (the last
   checkpoint stays valid);
+* a run that cannot go on (:class:`~ngcryo.errors.SimulationError`, e.g. the step cut
+  below its minimum) writes its outputs up to the last accepted step, a checkpoint and
+  ``summary.json`` with ``status = "failed: <diagnostic>"``, then re-raises (CLI exit 1);
 * an existing non-empty folder is refused unless ``overwrite`` (the earlier run's files are
   removed first, so two runs never mix; other files are left alone) or ``resume``.
 """
@@ -35,6 +38,7 @@ import numpy as np
 
 from . import checkpoint
 from .cases import CASES, Case
+from .errors import SimulationError
 from .simulation import Simulation
 from .validation.report import TEMP_GLOB, write_csv
 
@@ -277,6 +281,7 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
 
         bar = _Progress(progress, case.name, case.scene.end_time, sim.t)
         last_checkpoint, steps_since = time.perf_counter(), 0
+        failure = None
         try:
             for info in sim.steps():
                 recorder(sim, info)
@@ -298,6 +303,9 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                     last_checkpoint, steps_since = now, 0
                 if signals.signum is not None:
                     break
+        except SimulationError as err:  # the run cannot go on: keep what it computed
+            failure = err
+            save_checkpoint()
         finally:
             bar.close()
         complete = sim.t >= case.scene.end_time * (1 - 1e-12)
@@ -313,10 +321,13 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                       header=f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")
         data = output.summary(sim, wall)
         data["case"] = case.name
-        data["status"] = "complete" if complete else "interrupted"
+        data["status"] = ("complete" if complete else "interrupted" if failure is None
+                          else f"failed: {failure}")
         output.write_summary(out / "summary.json", data)
     finally:
         signals.restore()
+    if failure is not None:
+        raise failure
     if not complete:
         raise RunInterrupted(signals.signum, out, sim.t, sim.step_count)
     return data

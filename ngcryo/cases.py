@@ -133,7 +133,7 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
     return Case(name, scene, ((0.0, L_R / 2), (L_R, L_R / 2)), instants, t_R)
 
 
-def case1(n: int = 40, dt: float = 0.25, end_time: float | None = None,
+def case1(n: int = 32, dt: float = 0.25, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
 
@@ -148,7 +148,7 @@ def case1(n: int = 40, dt: float = 0.25, end_time: float | None = None,
     return c
 
 
-def case2(n: int = 40, dt: float = 0.25, end_time: float | None = None,
+def case2(n: int = 32, dt: float = 0.25, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
     ``boundary_temperature`` as in :func:`case1`."""

@@ -127,3 +127,18 @@ def test_case3_front_passes_probe_while_freezing(case3_full):
     crossing = t[np.argmax(phi < 0.5)]
     assert 0 < crossing < period / 2
     assert phi[-1] > phi[np.argmin(np.abs(t - period / 2))]
+
+
+def test_case4_damage_earlier_and_higher():
+    """Case IV, §5.4: with the whole kidney boundary fixed, damage develops earlier and
+    higher than in Case II: at t = 0.3 s its max d exceeds Case II's by > 1.5x (measured
+    2.0x here, at L_R/30, and at the default mesh L_R/40 at t = 0.34 s).
+
+    Not asserted (docs/cases.md): where d localizes -- the paper's "near the curved region"
+    -- since the run stops with a Newton diagnostic at t ~ 0.3-0.5 s of the paper's 1.22 s
+    (d ~ 0.3-0.5 in the compressed ends), before the pattern settles: the vertex of max d
+    is at (-0.34, 0.24) L_R here at 0.3 s and at (0.47, 0.12) L_R at L_R/40, 0.34 s."""
+    t = 0.3
+    kidney = Run("case4", L_R / 30, end_time=t)
+    square = Run("case2", 12, end_time=t)
+    assert kidney.records[-1]["d_max"] > 1.5 * square.records[-1]["d_max"]
