@@ -1,7 +1,8 @@
 """Run a representative case end to end and write the paper's kinds of output.
 
 Outputs in the case folder: line profiles at the paper's instants (``profiles.csv``,
-``profiles.png``), contour plots at the end (``contours.png``), a ParaView series of all
+``profiles.png``), contour plots at the end (``contours.png``) and at each output instant
+(``evolution/contours_tau<tau>.png``, the paper's appendix panels), a ParaView series of all
 fields at the output instants (``vtk/``), for Case III the probe history
 (``probe.csv``), ``summary.json`` (extremes, cost, ``status``), and the restart state
 (``checkpoint/``, format in :mod:`ngcryo.checkpoint`).
@@ -54,7 +55,7 @@ __all__ = [
 #: files written by :func:`run_case` (removed by ``overwrite``)
 RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "summary.json")
 #: folders written by :func:`run_case` (removed by ``overwrite``)
-RUN_FOLDERS = ("vtk", "checkpoint")
+RUN_FOLDERS = ("vtk", "checkpoint", "evolution")
 CHECKPOINT_FOLDER = "checkpoint"
 #: default wall-time interval between checkpoints [s]
 CHECKPOINT_WALL = 300.0
@@ -102,6 +103,17 @@ def _remove_temp_files(out: Path) -> None:
     for tmp in list(out.rglob(TEMP_GLOB)):
         if tmp.is_file():
             tmp.unlink()
+
+
+def _evolution_panel(sim, case: Case, out: Path) -> None:
+    """Contour panels of the paper's fields at an output instant (the appendix's time
+    evolution): ``evolution/contours_tau<tau>.png``."""
+    from . import output
+
+    tau = sim.t / case.t_R
+    (out / "evolution").mkdir(exist_ok=True)
+    output.contour_plot(sim, out / "evolution" / f"contours_tau{tau:.4g}.png",
+                        title=f"{case.name}, t = {sim.t:.4g} s (tau = {tau:.4g})")
 
 
 def _clear_run(out: Path) -> None:
@@ -271,6 +283,7 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
             sim.initialise()
             recorder.record(sim, time=0.0)
             vtk.write(0.0)
+            _evolution_panel(sim, case, out)
 
         def save_checkpoint(complete: bool = False):
             arrays = {f"profiles/{k}": v for k, v in recorder.to_arrays().items()}
@@ -288,6 +301,7 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                 at_instant = _matches(info.time, case.instants)
                 if at_instant:
                     vtk.write(info.time)
+                    _evolution_panel(sim, case, out)
                 if case.probe is not None:
                     pt = sim.mesh(*case.probe)
                     probe["time"].append(info.time)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -78,8 +79,8 @@ def main(argv=None) -> int:
             summary = run_validation(name, args.out, args.full)
             print(f"{name}: {json.dumps(summary, indent=2)}")
             print(f"wrote {args.out}/{name}.csv, .png, .json")
-    except ValueError as err:
-        print(f"ngcryo: error: {err}", file=sys.stderr)
+    except ValueError as err:  # bad input: one line naming the parameter, exit status 2
+        print("ngcryo: error: " + " ".join(str(err).split()), file=sys.stderr)
         return 2
     except SimulationError as err:
         print(f"ngcryo: the run stopped: {err}", file=sys.stderr)
@@ -119,15 +120,30 @@ def _run(args) -> int:
     overrides = {}
     for item in args.set:
         key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected PARAM=VALUE, e.g. G_c=1.0")
+        if key in overrides:
+            raise ValueError(f"--set {key}: given more than once")
         try:
-            overrides[key.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ValueError(f"--set {item!r}: expected PARAM=NUMBER, e.g. G_c=1.0")
+            overrides[key] = float(value)
+        except ValueError:  # e.g. model=linear; a number parameter refuses it by name
+            overrides[key] = value.strip()
     size = args.mesh_size
-    if size is not None and args.case in ("case1", "case2"):
-        size = int(size)
+    if size is not None:
+        if args.case in ("case1", "case2"):
+            if not (math.isfinite(size) and size >= 1 and size == int(size)):
+                raise ValueError(f"--mesh-size {size!r}: {args.case} needs a whole number of "
+                                 "cells per side >= 1")
+            size = int(size)
+        elif not (math.isfinite(size) and size > 0):
+            raise ValueError(f"--mesh-size {size!r}: {args.case} needs the element size maxh "
+                             "[m], a finite number > 0")
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
+    if args.checkpoint_wall is not None and not args.checkpoint_wall >= 0:
+        raise ValueError(f"--checkpoint-wall {args.checkpoint_wall!r}: must be >= 0 seconds "
+                         "(0: no time-based checkpoints)")
     options = {"case": args.case, "mesh_size": size, "dt": args.dt, "end_time": args.end_time,
                "set": overrides}
     if args.resume is not None:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import reprlib
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -39,9 +41,14 @@ def _check_number(owner: str, name: str, value: Any, *, positive: bool = False,
                   nonnegative: bool = False, interval: tuple[float, float] | None = None) -> float:
     """Validate one scalar; raise ValueError naming parameter, value and allowed range."""
     label = f"{owner}.{name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{label} = {value!r} ({type(value).__name__}): must be a real number")
-    value = float(value)
+    # numbers.Real: int, float, numpy scalars, Fraction; a bool is not a physical constant
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{label} = {reprlib.repr(value)} ({type(value).__name__}): must be "
+                         "a real number")
+    try:
+        value = float(value)
+    except (OverflowError, ValueError):  # an int beyond the float range
+        raise ValueError(f"{label} = {reprlib.repr(value)}: must be finite") from None
     if not math.isfinite(value):
         raise ValueError(f"{label} = {value!r}: must be finite")
     if positive and value <= 0:
@@ -60,9 +67,9 @@ class _Validated:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if not isinstance(getattr(self, f.name), (int, float)) and f.name not in self._rules:
+            if f.name not in self._rules:  # non-numeric fields (model) check themselves
                 continue
-            rule = self._rules.get(f.name, {})
+            rule = self._rules[f.name]
             object.__setattr__(self, f.name, _check_number(type(self).__name__, f.name,
                                                            getattr(self, f.name), **rule))
 
@@ -91,7 +98,11 @@ class ThermalParameters(_Validated):
     def reference_time(self, L_R: float) -> float:
         """t_R = C_v L_R^2 / K_R [s] (paper §4.3, §5)."""
         L_R = _check_number("reference_time", "L_R", L_R, positive=True)
-        return self.C_v * L_R**2 / self.K_R
+        t_R = self.C_v * (L_R * L_R) / self.K_R  # (L_R**2 would raise OverflowError)
+        if not math.isfinite(t_R):
+            raise ValueError(f"reference_time: L_R = {L_R!r} gives t_R = C_v L_R^2 / K_R = "
+                             f"{t_R!r}: must be finite")
+        return t_R
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,10 @@ the fields the scene activates: a thermal-only scene assembles no mechanics or d
 from __future__ import annotations
 
 import math
+import numbers
 import re
+from collections.abc import Mapping
+from collections.abc import Sequence as _SequenceABC
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -30,6 +33,43 @@ OUTPUTS = {"T": "thermal", "phi": "freezing", "u": "mechanics", "p": "mechanics"
 
 #: the paper's staggered grouping (§4.1): monolithic (u, p, T, phi), then damage
 PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
+
+SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
+#: a scene needing more steps than this (end_time / dt) is refused: it would never finish
+MAX_STEPS = 1e9
+
+
+def _real(v) -> bool:
+    """A real number: int, float, numpy scalar, Fraction -- not a bool."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+def _finite(v) -> bool:
+    """A finite real number (an int too large for a float is not)."""
+    if not _real(v):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except (OverflowError, ValueError):
+        return False
+
+
+def _integer(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_list(v) -> bool:
+    """A list-like of entries: a sequence (not a string) or a 1-D numpy array."""
+    if isinstance(v, np.ndarray):
+        return v.ndim == 1
+    return isinstance(v, _SequenceABC) and not isinstance(v, (str, bytes))
+
+
+def _is_cf(v) -> bool:
+    from ngsolve import CoefficientFunction
+
+    return isinstance(v, CoefficientFunction)
+
 
 Value = float | Any | Callable[[float], Any]
 
@@ -79,17 +119,27 @@ class TimeStepOptions:
     target_change: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
-        if not (0 < self.cutback < 1):
-            raise ValueError(f"TimeStepOptions.cutback = {self.cutback!r}: must lie in (0, 1)")
-        if self.growth < 1:
-            raise ValueError(f"TimeStepOptions.growth = {self.growth!r}: must be >= 1")
-        if self.dt_min is not None and not self.dt_min > 0:
-            raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be > 0")
-        for sym, target in dict(self.target_change).items():
-            if sym not in ("T", "phi", "u", "p", "d") or isinstance(target, bool) or not (
-                    isinstance(target, (int, float)) and target > 0):
+        if not (_real(self.cutback) and 0 < self.cutback < 1):
+            raise ValueError(f"TimeStepOptions.cutback = {self.cutback!r}: must be a number "
+                             "in (0, 1)")
+        if not (_finite(self.growth) and self.growth >= 1):
+            raise ValueError(f"TimeStepOptions.growth = {self.growth!r}: must be a finite "
+                             "number >= 1")
+        if not (_integer(self.grow_after) and self.grow_after >= 1):
+            raise ValueError(f"TimeStepOptions.grow_after = {self.grow_after!r}: must be an "
+                             "int >= 1")
+        if self.dt_min is not None and not (_finite(self.dt_min) and self.dt_min > 0):
+            raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be None or a "
+                             "finite number > 0")
+        if not isinstance(self.target_change, Mapping):
+            raise ValueError(f"TimeStepOptions.target_change = {self.target_change!r}: must "
+                             "be a dict {symbol: target}, e.g. {'d': 0.005}")
+        for sym, target in self.target_change.items():
+            if not (isinstance(sym, str) and sym in SYMBOLS) or not (
+                    _finite(target) and target > 0):
                 raise ValueError(f"TimeStepOptions.target_change[{sym!r}] = {target!r}: the "
-                                 "symbol must be one of T, phi, u, p, d and the target > 0")
+                                 "symbol must be one of T, phi, u, p, d and the target a "
+                                 "finite number > 0")
 
 
 @dataclass
@@ -159,120 +209,255 @@ class Scene:
 
     # -- validation ----------------------------------------------------------------------
     def validate(self) -> None:
-        """Raise ValueError for any entry that cannot run; touches no FE machinery."""
+        """Raise ValueError for any entry that cannot run; touches no FE machinery.
+
+        Every entry is checked for its type and range (wrong types, NaN, infinities and
+        out-of-range values are refused with a message naming ``Scene.<entry>``), then
+        against the mesh (boundary names, initial values at the vertices, orientation of
+        the elements) and against each other (groups, substep, outputs of active fields).
+        """
         if not isinstance(self.material, Material):
             raise ValueError(f"Scene.material = {self.material!r}: must be a ngcryo Material")
-        physics = tuple(self.physics)
-        unknown = [p for p in physics if p not in PHYSICS]
-        if unknown or not physics:
-            raise ValueError(f"Scene.physics = {list(physics)!r}: must be a non-empty subset "
-                             f"of {list(PHYSICS)}")
-        if "damage" in physics and "mechanics" not in physics:
-            raise ValueError("Scene.physics: 'damage' needs 'mechanics' (its driving energy)")
+        physics = self._validate_physics()
         for name in ("end_time", "dt"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v <= 0:
+            if not _finite(v) or v <= 0:
                 raise ValueError(f"Scene.{name} = {v!r}: must be a finite number > 0")
         if self.dt > self.end_time:
             raise ValueError(f"Scene.dt = {self.dt!r}: must not exceed end_time = "
                              f"{self.end_time!r}")
+        if self.end_time / self.dt > MAX_STEPS:
+            raise ValueError(f"Scene.dt = {self.dt!r}: end_time = {self.end_time!r} would "
+                             f"need {self.end_time / self.dt:.3g} steps, more than "
+                             f"{MAX_STEPS:.0e}; choose a larger dt")
+        if not _is_list(self.output_times):
+            raise ValueError(f"Scene.output_times = {self.output_times!r}: must be a list of "
+                             f"times in [0, end_time = {self.end_time!r}]")
         for t in self.output_times:
-            if not (0 <= t <= self.end_time * (1 + 1e-12)):
+            if not (_finite(t) and 0 <= t <= self.end_time * (1 + 1e-12)):
                 raise ValueError(f"Scene.output_times contains {t!r}: must lie in "
                                  f"[0, end_time = {self.end_time!r}]")
+        if not _is_list(self.outputs):
+            raise ValueError(f"Scene.outputs = {self.outputs!r}: must be a list of names "
+                             f"from {sorted(OUTPUTS)}")
         for out in self.outputs:
-            if out not in OUTPUTS:
+            if not isinstance(out, str) or out not in OUTPUTS:
                 raise ValueError(f"Scene.outputs contains {out!r}: allowed {sorted(OUTPUTS)}")
             if OUTPUTS[out] not in physics:
                 raise ValueError(f"Scene.outputs contains {out!r}, which needs the inactive "
                                  f"field {OUTPUTS[out]!r}; active: {list(physics)}")
-        if self.mechanics_formulation not in ("mixed", "displacement"):
-            raise ValueError(f"Scene.mechanics_formulation = {self.mechanics_formulation!r}: "
-                             "must be 'mixed' or 'displacement'")
-        if not isinstance(self.displacement_order, int) or self.displacement_order < 1 or (
-                self.mechanics_formulation == "mixed" and self.displacement_order < 2):
-            raise ValueError(f"Scene.displacement_order = {self.displacement_order!r}: must "
-                             "be an int >= 1 (>= 2 for the mixed formulation)")
-        if self.compile not in ("none", "fast", "real"):
-            raise ValueError(f"Scene.compile = {self.compile!r}: must be 'none', 'fast' or 'real'")
-        if not (0 <= self.bounds_tol < 1):
-            raise ValueError(f"Scene.bounds_tol = {self.bounds_tol!r}: must lie in [0, 1)")
-        for f, symbols in self.lazy.items():
-            if f not in physics or not isinstance(symbols, dict):
-                raise ValueError(f"Scene.lazy[{f!r}]: must name an active field with a dict "
-                                 f"{{symbol: threshold}}; active: {list(physics)}")
-            for sym, tol in symbols.items():
-                if sym not in ("T", "phi", "u", "p", "d") or not (
-                        isinstance(tol, (int, float)) and tol >= 0):
-                    raise ValueError(f"Scene.lazy[{f!r}][{sym!r}] = {tol!r}: symbol must be one "
-                                     "of T, phi, u, p, d and the threshold a number >= 0")
+        self._validate_options()
+        self._validate_lazy(physics)
+        self._validate_groups()
         self._validate_substep()
         self._validate_mesh()
         self._validate_boundaries(physics)
         self._validate_initial(physics)
-        for group in (self.groups if self.groups is not None else PAPER_GROUPS):
-            for f in group:
-                if f not in PHYSICS:
-                    raise ValueError(f"Scene.groups contains {f!r}: allowed {list(PHYSICS)}")
         grouped = [f for g in self.resolved_groups() for f in g]
         if sorted(grouped) != sorted(physics):
             raise ValueError(f"Scene.groups = {self.groups!r}: must contain every active field "
                              f"{list(physics)} exactly once")
 
+    def _validate_physics(self) -> tuple:
+        if not _is_list(self.physics):
+            raise ValueError(f"Scene.physics = {self.physics!r}: must be a non-empty list, a "
+                             f"subset of {list(PHYSICS)}")
+        physics = tuple(self.physics)
+        unknown = [p for p in physics if not isinstance(p, str) or p not in PHYSICS]
+        if unknown or not physics:
+            raise ValueError(f"Scene.physics = {list(physics)!r}: must be a non-empty subset "
+                             f"of {list(PHYSICS)}")
+        twice = sorted({p for p in physics if physics.count(p) > 1})
+        if twice:
+            raise ValueError(f"Scene.physics = {list(physics)!r}: lists {twice} more than once")
+        if "damage" in physics and "mechanics" not in physics:
+            raise ValueError("Scene.physics: 'damage' needs 'mechanics' (its driving energy)")
+        return physics
+
+    def _validate_options(self) -> None:
+        """Scalar entries and the option objects."""
+        if not isinstance(self.mechanics_formulation, str) or self.mechanics_formulation not in (
+                "mixed", "displacement"):
+            raise ValueError(f"Scene.mechanics_formulation = {self.mechanics_formulation!r}: "
+                             "must be 'mixed' or 'displacement'")
+        if not _integer(self.displacement_order) or self.displacement_order < 1 or (
+                self.mechanics_formulation == "mixed" and self.displacement_order < 2):
+            raise ValueError(f"Scene.displacement_order = {self.displacement_order!r}: must "
+                             "be an int >= 1 (>= 2 for the mixed formulation)")
+        if not isinstance(self.compile, str) or self.compile not in ("none", "fast", "real"):
+            raise ValueError(f"Scene.compile = {self.compile!r}: must be 'none', 'fast' or 'real'")
+        if not (_real(self.bounds_tol) and 0 <= self.bounds_tol < 1):
+            raise ValueError(f"Scene.bounds_tol = {self.bounds_tol!r}: must lie in [0, 1)")
+        if self.T_reference is not None and not (_finite(self.T_reference)
+                                                 and self.T_reference > 0):
+            raise ValueError(f"Scene.T_reference = {self.T_reference!r}: must be None or a "
+                             "temperature > 0 [K]")
+        if not isinstance(self.thermoelastic, bool):
+            raise ValueError(f"Scene.thermoelastic = {self.thermoelastic!r}: must be True or "
+                             "False")
+        if not isinstance(self.name, str):
+            raise ValueError(f"Scene.name = {self.name!r}: must be a string")
+        for name, cls in (("newton", NewtonOptions), ("staggered", StaggeredOptions),
+                          ("time_step", TimeStepOptions)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"Scene.{name} = {getattr(self, name)!r}: must be a "
+                                 f"{cls.__name__}")
+
+    def _validate_lazy(self, physics) -> None:
+        if not isinstance(self.lazy, Mapping):
+            raise ValueError(f"Scene.lazy = {self.lazy!r}: must be a dict "
+                             "{field: {symbol: threshold}}")
+        for f, symbols in self.lazy.items():
+            if not isinstance(f, str) or f not in physics or not isinstance(symbols, Mapping):
+                raise ValueError(f"Scene.lazy[{f!r}]: must name an active field with a dict "
+                                 f"{{symbol: threshold}}; active (Scene.physics): "
+                                 f"{list(physics)}")
+            for sym, tol in symbols.items():
+                if not (isinstance(sym, str) and sym in SYMBOLS) or not (
+                        _real(tol) and tol >= 0):
+                    raise ValueError(f"Scene.lazy[{f!r}][{sym!r}] = {tol!r}: symbol must be one "
+                                     "of T, phi, u, p, d and the threshold a number >= 0")
+
+    def _validate_groups(self) -> None:
+        if self.groups is None:
+            return
+        if not _is_list(self.groups):
+            raise ValueError(f"Scene.groups = {self.groups!r}: must be None or a list of "
+                             f"lists of fields from {list(PHYSICS)}")
+        for group in self.groups:
+            if not _is_list(group):
+                raise ValueError(f"Scene.groups contains {group!r}: each group must be a list "
+                                 f"of fields from {list(PHYSICS)}")
+            for f in group:
+                if not isinstance(f, str) or f not in PHYSICS:
+                    raise ValueError(f"Scene.groups contains {f!r}: allowed {list(PHYSICS)}")
+
     def _validate_substep(self) -> None:
         h = self.substep
         if h is None:
             return
-        if isinstance(h, bool) or not isinstance(h, (int, float)) or not (
-                math.isfinite(h) and 0 < h <= self.dt):
+        if not (_finite(h) and 0 < h <= self.dt):
             raise ValueError(f"Scene.substep = {h!r}: must be None or a number in "
                              f"(0, dt = {self.dt!r}]")
+        if self.end_time / h > MAX_STEPS:
+            raise ValueError(f"Scene.substep = {h!r}: end_time = {self.end_time!r} would need "
+                             f"{self.end_time / h:.3g} substeps, more than {MAX_STEPS:.0e}")
         groups = self.resolved_groups()
         if len(groups) < 2 or {"mechanics", "damage"} & set(groups[0]):
             raise ValueError(f"Scene.substep = {h!r} needs a first group without mechanics "
-                             f"and damage followed by other groups; groups = "
+                             f"and damage followed by other groups; Scene.groups gives "
                              f"{[list(g) for g in groups]}")
 
     def _validate_mesh(self) -> None:
         mesh = self.mesh
-        if mesh is None or not hasattr(mesh, "ne"):
+        if mesh is None or not all(hasattr(mesh, a) for a in ("ne", "dim", "GetBoundaries")):
             raise ValueError(f"Scene.mesh = {mesh!r}: must be an ngsolve.Mesh")
         if mesh.ne == 0:
             raise ValueError("Scene.mesh has no elements")
         if mesh.dim not in (2, 3):
             raise ValueError(f"Scene.mesh.dim = {mesh.dim}: must be 2 or 3")
+        _check_orientation(mesh)
+
+    def _region_vertices(self, regex):
+        return sorted({v.nr for el in self.mesh.Boundaries(regex).Elements()
+                       for v in el.vertices})
+
+    def _check_value(self, label: str, value, regex: str, kind: str) -> None:
+        """A boundary value: a number, a scalar CF or f(t) returning one; temperatures > 0."""
+        shown = value
+        if callable(value) and not _is_cf(value):
+            try:
+                value = value(0.0)
+            except Exception as err:  # noqa: BLE001 - the user's function: report it
+                raise ValueError(f"{label} = {shown!r}: must be a number, a scalar "
+                                 f"CoefficientFunction or f(t) returning one; f(0.0) raised "
+                                 f"{type(err).__name__}: {err}") from err
+        if _real(value):
+            values = np.array([float(value)]) if _finite(value) else np.array([np.nan])
+        elif _is_cf(value) and getattr(value, "dim", 1) == 1:
+            values = _sample(value, self.mesh, self._region_vertices(regex))
+        else:
+            values = None
+        what = "a temperature > 0 [K]" if kind == "temperature" else "a finite displacement [m]"
+        if values is None:
+            raise ValueError(f"{label} = {shown!r}: must be a number, a scalar "
+                             f"CoefficientFunction or f(t) returning one ({what})")
+        bad = values[~np.isfinite(values) | ((values <= 0) if kind == "temperature" else False)]
+        if bad.size:
+            at = "" if value is shown else " at t = 0"
+            raise ValueError(f"{label} = {shown!r} takes the value {float(bad[0])!r}{at}: "
+                             f"must be {what}")
 
     def _validate_boundaries(self, physics) -> None:
         names = set(self.mesh.GetBoundaries()) - {""}
+        if not isinstance(self.temperature, Mapping):
+            raise ValueError(f"Scene.temperature = {self.temperature!r}: must be a dict "
+                             "{boundary regex: temperature}")
+        for label, entries in (("displacement", self.displacement), ("pins", self.pins)):
+            if not _is_list(entries):
+                raise ValueError(f"Scene.{label} = {entries!r}: must be a list of "
+                                 f"{'DisplacementBC' if label == 'displacement' else 'Pin'}")
+        for i, bc in enumerate(self.displacement):
+            if not isinstance(bc, DisplacementBC):
+                raise ValueError(f"Scene.displacement[{i}] = {bc!r}: must be a DisplacementBC")
+        for i, pin in enumerate(self.pins):
+            if not isinstance(pin, Pin):
+                raise ValueError(f"Scene.pins[{i}] = {pin!r}: must be a Pin")
         checks = [(f"Scene.temperature[{r!r}]", r) for r in self.temperature]
         checks += [(f"Scene.displacement[{i}].region", bc.region)
                    for i, bc in enumerate(self.displacement)]
         for label, regex in checks:
-            if not isinstance(regex, str) or not any(re.fullmatch(regex, n) for n in names):
+            if not isinstance(regex, str):
+                raise ValueError(f"{label} = {regex!r}: must be a boundary name or regex; the "
+                                 f"mesh has {sorted(names)}")
+            try:
+                matched = any(re.fullmatch(regex, n) for n in names)
+            except re.error as err:
+                raise ValueError(f"{label} = {regex!r} is not a valid regex ({err}); the mesh "
+                                 f"has {sorted(names)}") from err
+            if not matched:
                 raise ValueError(f"{label} = {regex!r} matches no boundary of the mesh; "
                                  f"it has {sorted(names)}")
         if self.temperature and "thermal" not in physics:
-            raise ValueError("Scene.temperature is given but 'thermal' is not active")
-        if (self.displacement or self.pins) and "mechanics" not in physics:
-            raise ValueError("Scene.displacement/pins are given but 'mechanics' is not active")
+            raise ValueError(f"Scene.temperature is given but 'thermal' is not in "
+                             f"Scene.physics = {list(physics)}")
+        if self.displacement and "mechanics" not in physics:
+            raise ValueError(f"Scene.displacement is given but 'mechanics' is not in "
+                             f"Scene.physics = {list(physics)}")
+        if self.pins and "mechanics" not in physics:
+            raise ValueError(f"Scene.pins are given but 'mechanics' is not in "
+                             f"Scene.physics = {list(physics)}")
+        dim = self.mesh.dim
         for i, bc in enumerate(self.displacement):
-            if bc.component not in range(self.mesh.dim):
+            if not _integer(bc.component) or bc.component not in range(dim):
                 raise ValueError(f"Scene.displacement[{i}].component = {bc.component!r}: "
-                                 f"must be in 0..{self.mesh.dim - 1}")
+                                 f"must be an int in 0..{dim - 1}")
         for i, pin in enumerate(self.pins):
-            if len(pin.point) != self.mesh.dim or any(c not in range(self.mesh.dim)
-                                                      for c in pin.components):
-                raise ValueError(f"Scene.pins[{i}] = {pin!r}: point needs {self.mesh.dim} "
-                                 f"coordinates and components in 0..{self.mesh.dim - 1}")
+            point_ok = _is_list(pin.point) and len(pin.point) == dim and all(
+                _finite(c) for c in pin.point)
+            comps_ok = _is_list(pin.components) and len(pin.components) > 0 and all(
+                _integer(c) and c in range(dim) for c in pin.components)
+            if not (point_ok and comps_ok):
+                raise ValueError(f"Scene.pins[{i}] = {pin!r}: point needs {dim} finite "
+                                 f"coordinates and components a non-empty list of ints in "
+                                 f"0..{dim - 1}")
+        for regex, value in self.temperature.items():
+            self._check_value(f"Scene.temperature[{regex!r}]", value, regex, "temperature")
+        for i, bc in enumerate(self.displacement):
+            self._check_value(f"Scene.displacement[{i}].value", bc.value, bc.region,
+                              "displacement")
 
     def _validate_initial(self, physics) -> None:
         allowed = {"T": "thermal", "phi": "freezing", "d": "damage"}
+        if not isinstance(self.initial, Mapping):
+            raise ValueError(f"Scene.initial = {self.initial!r}: must be a dict with keys "
+                             f"from {sorted(allowed)}")
         for key, value in self.initial.items():
-            if key not in allowed:
+            if not isinstance(key, str) or key not in allowed:
                 raise ValueError(f"Scene.initial[{key!r}]: unknown; allowed {sorted(allowed)}")
             if allowed[key] not in physics:
-                raise ValueError(f"Scene.initial[{key!r}] given but {allowed[key]!r} is inactive")
+                raise ValueError(f"Scene.initial[{key!r}] given but {allowed[key]!r} is "
+                                 f"inactive (not in Scene.physics = {list(physics)})")
             if key == "T":
                 lo, hi = 0.0, math.inf
             else:
@@ -294,17 +479,48 @@ class Scene:
         return [g for g in out if g]
 
 
-def _sample(value, mesh):
-    """Values of a number or scalar CF at the mesh vertices (None if not scalar)."""
-    if isinstance(value, bool):
+def _sample(value, mesh, vertices=None):
+    """Values of a number or scalar CF at the mesh vertices (all, or the listed vertex
+    numbers); None if it is neither."""
+    if isinstance(value, (bool, np.bool_)):
         return None
-    if isinstance(value, (int, float)):
-        return np.array([float(value)])
+    if _real(value):
+        return np.array([float(value)]) if _finite(value) else np.array([np.nan])
+    if not _is_cf(value):
+        return None
     try:
         if getattr(value, "dim", 1) != 1:
             return None
         pts = np.array([v.point for v in mesh.vertices])
-        coords = [pts[:, k] for k in range(mesh.dim)]
+        if vertices is not None:
+            pts = pts[np.asarray(vertices, dtype=int)]
+        coords = [np.ascontiguousarray(pts[:, k]) for k in range(mesh.dim)]
         return np.asarray(value(mesh(*coords)), dtype=float).ravel()
-    except Exception:
+    except Exception:  # noqa: BLE001 - not evaluable on this mesh
         return None
+
+
+def _check_orientation(mesh) -> None:
+    """Refuse degenerate elements and meshes whose elements do not all have the same
+    orientation (det of the element Jacobian): an element oriented against all the others
+    is inverted (folded over its neighbours) or has an inconsistent node order. A mesh
+    whose elements are *all* negatively oriented is accepted (NGSolve integrates with
+    |det J|; its results equal those of the reoriented mesh)."""
+    from ngsolve import Det, Integrate, specialcf
+
+    signed = Integrate(Det(specialcf.JacobianMatrix(mesh.dim)), mesh, element_wise=True)
+    det = np.asarray(signed.NumPy() if hasattr(signed, "NumPy") else signed, dtype=float)
+    if not np.all(np.isfinite(det)):
+        raise ValueError("Scene.mesh has elements with non-finite vertex coordinates")
+    scale = float(np.max(np.abs(det)))
+    degenerate = np.flatnonzero(np.abs(det) <= 1e-12 * scale)
+    if degenerate.size:
+        raise ValueError(f"Scene.mesh has {degenerate.size} degenerate element(s) (zero "
+                         f"area/volume), e.g. element {int(degenerate[0])}")
+    negative = np.flatnonzero(det < 0)
+    if 0 < negative.size < det.size:
+        minority = negative if negative.size <= det.size / 2 else np.flatnonzero(det > 0)
+        raise ValueError(f"Scene.mesh has {minority.size} inverted element(s) of {det.size} "
+                         f"(orientation, the sign of det J, opposite to the others), e.g. "
+                         f"element {int(minority[0])}: the mesh is folded or its element node "
+                         "order is inconsistent; fix it in the mesh generator")

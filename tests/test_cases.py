@@ -23,7 +23,7 @@ def test_case1_writes_outputs(case1_run):
     """ngcryo run case1 shall write profiles, contours, a ParaView series and summary.json."""
     _, out, summary = case1_run
     for name in ("profiles.csv", "profiles.png", "contours.png", "summary.json",
-                 "vtk/fields.pvd"):
+                 "vtk/fields.pvd", "evolution/contours_tau0.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 100, name
     assert json.loads((out / "summary.json").read_text())["steps"] == summary["steps"] > 0
 

@@ -38,7 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def _scene(end_time=0.06, reuse=True, **overrides):
     scene = make_case("case1", mesh_size=N, dt=DT, end_time=end_time, **(
         {"overrides": overrides} if overrides else {})).scene
-    scene.newton = dataclasses.replace(scene.newton, reuse_factorization=reuse)
+    # tight Newton (not the cases' 1e-6): the comparison is then at round-off level
+    scene.newton = dataclasses.replace(scene.newton, reuse_factorization=reuse, rtol=1e-9,
+                                       xtol=1e-9)
     scene.time_step = TimeStepOptions()  # fixed steps of DT (no damage-increment control)
     return scene
 

@@ -138,7 +138,11 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             return report
 
         fresh = fresh_needed
-        first_fresh = fresh and report.factorizations == 0 and reference_norms is None
+        # a symbol whose residual starts at round-off (Case IV: u at F = I before p is
+        # solved) makes any step look like an increase: the first fresh step is then taken
+        scaled = [sc * n for sc, n in zip(scales, norms)]
+        first_fresh = (fresh and report.factorizations == 0 and reference_norms is None
+                       and len(scaled) > 1 and min(scaled) <= 1e-10 * max(scaled))
         t0 = time.perf_counter()
         if fresh:
             inv = _factorize(a, w, freedofs, inverse, cache)
@@ -180,8 +184,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 factor = options.max_chord_rate
             decrease = trial_merit <= factor * merit or trial_work <= factor * work
             # the first full step of a solve is the linear response to the step's load
-            # increment (like the Dirichlet lifting): taken whenever it is finite, since the
-            # residual it starts from may be round-off in one symbol (Case IV: u at F = I)
+            # increment (like the Dirichlet lifting): taken when finite if a symbol started
+            # at round-off (see first_fresh)
             if finite and (decrease or small or (fresh and (first_lift or first_fresh))):
                 accepted = True
                 break
