@@ -108,12 +108,16 @@ CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
 def _base_scene(mesh, material, end_time, dt, **kw) -> Scene:
     """Scene of a representative case with the multirate step control of the cases:
     (T, phi) substeps of at most ``THERMAL_SUBSTEP``, mechanics and damage steps of at most
-    ``dt`` sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
+    ``dt`` (default ``default_dt``: 0.25 s, Case IV 0.05 s, never beyond the end time)
+    sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
     instants = kw.pop("output_times")
-    dt = min(dt, end_time)  # dt is the largest step; a short run is one step at most
+    if dt is None:  # the case's default largest step, at most the whole (short) run
+        dt = min(kw.pop("default_dt"), end_time)
+    kw.pop("default_dt", None)
     return Scene(mesh=mesh, material=material, physics=PHYSICS, end_time=end_time, dt=dt,
                  output_times=tuple(t for t in instants if t <= end_time),
-                 groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON, staggered=CASE_STAGGERED,
+                 groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON,
+                 staggered=CASE_STAGGERED,
                  time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT}), **kw)
 
 
@@ -129,11 +133,12 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
                         temperature={"left|right|top|bottom": T_COLD if boundary_temperature
                                      is None else boundary_temperature},
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
-                        displacement=displacement, pins=pins, output_times=instants, name=name)
+                        displacement=displacement, pins=pins, output_times=instants, name=name,
+                        default_dt=0.25)
     return Case(name, scene, ((0.0, L_R / 2), (L_R, L_R / 2)), instants, t_R)
 
 
-def case1(n: int = 32, dt: float = 0.25, end_time: float | None = None,
+def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
 
@@ -148,7 +153,7 @@ def case1(n: int = 32, dt: float = 0.25, end_time: float | None = None,
     return c
 
 
-def case2(n: int = 32, dt: float = 0.25, end_time: float | None = None,
+def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
           boundary_temperature=None, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
     ``boundary_temperature`` as in :func:`case1`."""
@@ -168,7 +173,7 @@ def freeze_thaw_protocol(T_m: float, period: float):
     return outer, inner
 
 
-def case3(maxh: float = L_R / 40, dt: float = 0.25, end_time: float | None = None,
+def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
           period: float = 8.55, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m."""
     overrides = {"beta": 8e-3, **overrides}
@@ -183,7 +188,7 @@ def case3(maxh: float = L_R / 40, dt: float = 0.25, end_time: float | None = Non
     instants = tuple(k * period / 4 for k in range(5))  # tau_A .. tau_E
     pins = (Pin((-0.375 * L_R, 0.0), (0, 1)), Pin((0.375 * L_R, 0.0), (1,)))
     scene = _base_scene(mesh, material, end, dt,
-                        temperature={"outer": outer, "inner": inner},
+                        temperature={"outer": outer, "inner": inner}, default_dt=0.25,
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
                         pins=pins, output_times=instants, name="case3")
     return Case("case3", scene, ((-L_R / 2, 0.0), (L_R / 2, 0.0)), instants, t_R,
@@ -211,7 +216,7 @@ def _boundary_distance(mesh, side: float):
     return gf
 
 
-def case4(maxh: float = L_R / 40, dt: float = 0.05, end_time: float | None = None,
+def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
           **overrides) -> Case:
     """Case IV (§5.4): kidney-like shape, T = 193 K and u = 0 on the whole boundary;
     G_c = 1 N/m, mu = 1 kPa (K = 1 MPa), beta = 8e-3 J/m, end tau = 0.00712 (~1.22 s)."""
@@ -224,7 +229,7 @@ def case4(maxh: float = L_R / 40, dt: float = 0.05, end_time: float | None = Non
     instants = (0.0, 0.00356 * t_R, 0.00712 * t_R)
     disp = (DisplacementBC("outer", 0, 0.0), DisplacementBC("outer", 1, 0.0))
     scene = _base_scene(mesh, material, end, dt,
-                        temperature={"outer": T_COLD},
+                        temperature={"outer": T_COLD}, default_dt=0.05,
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
                         displacement=disp, output_times=instants, name="case4")
     return Case("case4", scene, ((-L_R / 2 * 0.999, 0.0), (L_R / 2 * 0.999, 0.0)), instants,

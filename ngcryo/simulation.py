@@ -267,6 +267,12 @@ class Simulation:
 
     def _solve_step(self, dt: float, force: bool) -> StepReport:
         t_end = self.t + dt
+        # each step starts from a fresh tangent: the iterates (and the substep sizes that
+        # follow from Newton counts) then depend only on the state at the step's start, so
+        # a resumed run repeats the uninterrupted one; factorizations are still reused
+        # within the step (modified Newton across iterations and staggered passes)
+        for block in self.blocks:
+            block.solver_cache.pop("inverse", None)
         sub = None
         if self.scene.substep is not None:
             sub = self._substeps(self.t, t_end)
@@ -303,6 +309,7 @@ class Simulation:
             h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
             self.dt.Set(h_try)
             self.time.Set(tau + h_try)
+            block.solver_cache.pop("inverse", None)  # fresh tangent per substep (see above)
             try:
                 rep = block.solve(tau + h_try, first_pass=True, force=True)
                 self._check_bounds(symbols)

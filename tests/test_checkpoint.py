@@ -220,6 +220,11 @@ def _state_arrays(out) -> dict:
         return {k: data[k] for k in data.files if k.startswith(("gf/", "H"))}
 
 
+#: CLI runs (the cases' Newton rtol 1e-6): every step starts from a fresh tangent
+#: (Simulation._solve_step), so a resumed run repeats the uninterrupted one's iterates
+CLI_TOL = 1e-7
+
+
 def _compare_runs(a, b, tol=1e-7):
     """Same summary (but wall times and solver counters), same profiles.csv, same VTK file
     list, same final fields (relative to each field's max)."""
@@ -348,7 +353,7 @@ def test_sigkill_then_resume_equals_uninterrupted(cli_uninterrupted, tmp_path):
     done = _cli("--resume", out.name, "--checkpoint-every", "1", out=out)
     _, err = done.communicate(timeout=120)
     assert done.returncode == 0, err
-    diffs = _compare_runs(cli_uninterrupted, out)
+    diffs = _compare_runs(cli_uninterrupted, out, tol=CLI_TOL)
     print(f"killed at step {meta['step_count']}; resumed vs uninterrupted: {diffs}")
 
 
@@ -375,4 +380,4 @@ def test_signal_checkpoints_and_says_how_to_resume(cli_uninterrupted, tmp_path, 
         done = _cli(*command.split()[3:], out=out)
         _, err = done.communicate(timeout=120)
         assert done.returncode == 0, err
-        _compare_runs(cli_uninterrupted, out)
+        _compare_runs(cli_uninterrupted, out, tol=CLI_TOL)

@@ -89,7 +89,8 @@ def test_hash_is_stable_and_covers_the_inputs(tmp_path):
                               "b.toml"))
     (ra,), (rb,) = a.runs(), b.runs()
     assert ra.hash == rb.hash and ra.inputs == rb.inputs
-    assert ra.inputs["dt"] == 0.01 or ra.inputs["dt"] > 0  # the case's default is filled in
+    # the case's default is filled in (None: the case's own default largest step)
+    assert "dt" in ra.inputs and (ra.inputs["dt"] is None or ra.inputs["dt"] > 0)
     payload = {"inputs": ra.inputs, "metrics": ra.metrics, "ngcryo": __version__}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     assert ra.hash == hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -157,7 +158,8 @@ def test_2x2_study_on_a_local_cluster_then_resume(client, tmp_path):
     for r in rows:
         assert r["status"] == "ok" and r["error"] is None and r["threads"] == 1
         assert 0.0 <= r["d_max"] <= 1.0 and 0.0 <= r["damaged_fraction"] <= 1.0
-        assert r["P11_abs_max"] > 0 and r["steps"] == 5 and r["sim_time"] == pytest.approx(0.1)
+        # dt = 0.02 s is the largest step: at least 5 steps (the damage control adds more)
+        assert r["P11_abs_max"] > 0 and r["steps"] >= 5 and r["sim_time"] == pytest.approx(0.1)
         assert 193.0 - 1e-6 <= r["T_min"] <= 273.0
     # the faster ramp has the boundary colder at t = 0.1 s
     t_min = {(r["cooling_rate"], r["G_c"]): r["T_min"] for r in rows}

@@ -224,10 +224,15 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
 
 
 def _chord_pays(cache) -> bool:
-    """Reuse a factorization only where refactorizing costs several chord iterations."""
-    if "t_chord" not in cache:
-        return True  # not measured yet: try once
-    return cache.get("t_fresh", 0.0) > 3.0 * cache["t_chord"]
+    """Whether to try the kept factorization (a chord iteration) before refactorizing.
+
+    Always, so that a run's sequence of iterates -- and the substep sizes that follow from
+    its Newton counts -- does not depend on the machine's load: the contraction test of
+    ``max_chord_rate`` alone drops a stale factorization. (An earlier rule compared measured
+    times of fresh and chord iterations; under a varying load it made two runs of the same
+    scene differ by up to 1e-3 in H, and broke bit-for-bit resume.) The running times are
+    still recorded in the cache (``t_fresh``, ``t_chord``) for diagnostics."""
+    return True
 
 
 def _factorize(a, w, freedofs, inverse: str, cache):
