@@ -496,7 +496,7 @@ def _sample(value, mesh, vertices=None):
             pts = pts[np.asarray(vertices, dtype=int)]
         coords = [np.ascontiguousarray(pts[:, k]) for k in range(mesh.dim)]
         return np.asarray(value(mesh(*coords)), dtype=float).ravel()
-    except Exception:  # noqa: BLE001 - not evaluable on this mesh
+    except Exception:  # not evaluable on this mesh
         return None
 
 
