@@ -340,10 +340,10 @@ def _p22_profile(n, K, formulation):
 
 def test_no_volumetric_locking_at_K_over_mu_1e4():
     """Mixed u-p at K = 1e4 mu: the peak |P22| along the line (the frozen boundary layer in
-    compression) is the same on 6 x 6 and 12 x 12 cells (0.02 % measured) and 8.5 % above
-    the 24 x 24 value (the layer is unresolved at n = 6, 12), and it does not grow with K
-    (K = 1e3 mu: 0.1 % lower). The displacement formulation on the same 6 x 6 mesh locks:
-    its peak is > 100 x larger (520 x measured) and grows ~ K."""
+    compression) is the same on 6 x 6 and 12 x 12 cells (1384.0 and 1384.6 Pa measured;
+    1266 Pa at 24 x 24, where the layer starts to be resolved), and it does not grow with K
+    (K = 1e3 mu: 0.12 % lower). The displacement formulation on the same 6 x 6 mesh locks:
+    its peak is > 100 x larger (7.2e5 Pa, 520 x, measured) and grows ~ K."""
     mixed6 = np.max(np.abs(_p22_profile(6, 1e8, "mixed")))
     mixed12 = np.max(np.abs(_p22_profile(12, 1e8, "mixed")))
     mixed6_soft = np.max(np.abs(_p22_profile(6, 1e7, "mixed")))
