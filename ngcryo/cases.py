@@ -105,15 +105,14 @@ CASE_NEWTON = NewtonOptions(rtol=1e-6, xtol=1e-6)
 CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
 
 
-def _base_scene(mesh, material, end_time, dt, **kw) -> Scene:
+def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
     """Scene of a representative case with the multirate step control of the cases:
     (T, phi) substeps of at most ``THERMAL_SUBSTEP``, mechanics and damage steps of at most
     ``dt`` (default ``default_dt``: 0.25 s, Case IV 0.05 s, never beyond the end time)
     sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
     instants = kw.pop("output_times")
     if dt is None:  # the case's default largest step, at most the whole (short) run
-        dt = min(kw.pop("default_dt"), end_time)
-    kw.pop("default_dt", None)
+        dt = min(default_dt, end_time)
     return Scene(mesh=mesh, material=material, physics=PHYSICS, end_time=end_time, dt=dt,
                  output_times=tuple(t for t in instants if t <= end_time),
                  groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON,

@@ -35,17 +35,6 @@ def _simulate(**kw):
     return nc.Simulation(_scene(**kw))
 
 
-@pytest.fixture
-def no_assembly(monkeypatch):
-    """Make building a FieldStore (spaces) or a Block (forms) fail loudly."""
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("finite-element assembly started before the input was checked")
-
-    monkeypatch.setattr("ngcryo.store.FieldStore.__init__", forbidden)
-    monkeypatch.setattr("ngcryo.solvers.block.Block.__init__", forbidden)
-
-
 def test_guard_detects_assembly(no_assembly):
     """The no-assembly guard is effective: a valid scene reaches assembly and trips it.
 

@@ -45,17 +45,6 @@ def earlier_run(tmp_path):
     return out, snapshot
 
 
-@pytest.fixture
-def no_assembly(monkeypatch):
-    """Building a FieldStore (spaces) or a Block (forms) fails loudly."""
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("finite-element assembly started before the input was checked")
-
-    monkeypatch.setattr("ngcryo.store.FieldStore.__init__", forbidden)
-    monkeypatch.setattr("ngcryo.solvers.block.Block.__init__", forbidden)
-
-
 def _one_error_line(stderr: str) -> str:
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, f"expected one line on stderr, got: {stderr!r}"

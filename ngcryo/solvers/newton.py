@@ -15,7 +15,6 @@ residual form); nothing here knows the physics. Conventions (NGSOLVE-NOTES):
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,7 +113,9 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     # modified Newton: keep the last factorization (across iterations and solves) while it
     # contracts the residual fast enough; refactorize the current tangent otherwise
     reuse = options.reuse_factorization and cache is not None
-    fresh_needed = not (reuse and cache.get("inverse") is not None and _chord_pays(cache))
+    # (always tried when kept: the choice must not depend on timings, so that a run's iterates
+    # depend only on its state -- the contraction test below drops a stale factorization)
+    fresh_needed = not (reuse and cache.get("inverse") is not None)
     for it in range(options.max_its):
         rn = r.FV().NumPy()
         norms = _norms(rn, free_index)
@@ -143,7 +144,6 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         scaled = [sc * n for sc, n in zip(scales, norms)]
         first_fresh = (fresh and report.factorizations == 0 and reference_norms is None
                        and len(scaled) > 1 and min(scaled) <= 1e-10 * max(scaled))
-        t0 = time.perf_counter()
         if fresh:
             inv = _factorize(a, w, freedofs, inverse, cache)
             report.factorizations += 1
@@ -190,10 +190,6 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 accepted = True
                 break
             alpha *= 0.5
-        if cache is not None:  # running cost of a refactorized vs a chord iteration
-            key = "t_fresh" if fresh else "t_chord"
-            dt_it = time.perf_counter() - t0
-            cache[key] = dt_it if key not in cache else 0.7 * cache[key] + 0.3 * dt_it
         if not accepted:
             if not fresh:  # retry this iteration with the current tangent
                 fresh_needed = True
@@ -213,7 +209,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             report.residuals.append(trial_norms)
             return report
         # keep the factorization only while it contracts well (or was just made)
-        fresh_needed = not reuse or not _chord_pays(cache) or (
+        fresh_needed = not reuse or (
             not fresh and trial_merit > options.max_chord_rate * merit
             and trial_work > options.max_chord_rate * work)
     raise ConvergenceError(
@@ -221,18 +217,6 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         f"unknown, first {report.residuals[0]} last {report.residuals[-1]}",
         name, report.residuals)
 
-
-
-def _chord_pays(cache) -> bool:
-    """Whether to try the kept factorization (a chord iteration) before refactorizing.
-
-    Always, so that a run's sequence of iterates -- and the substep sizes that follow from
-    its Newton counts -- does not depend on the machine's load: the contraction test of
-    ``max_chord_rate`` alone drops a stale factorization. (An earlier rule compared measured
-    times of fresh and chord iterations; under a varying load it made two runs of the same
-    scene differ by up to 1e-3 in H, and broke bit-for-bit resume.) The running times are
-    still recorded in the cache (``t_fresh``, ``t_chord``) for diagnostics."""
-    return True
 
 
 def _factorize(a, w, freedofs, inverse: str, cache):
