@@ -11,9 +11,6 @@ Only validation runs here (``Scene.validate()``, the constructors), on meshes bu
 one property (``test_tiny_thermal_scene_runs_or_is_refused``, 8 examples) runs two steps of
 a 2 x 2 thermal-only scene. 60 examples per property (about 2 s for the file);
 ``NGCRYO_HYPOTHESIS_EXAMPLES=1500`` runs a thorough search locally (about 15 s).
-
-Known gaps, strict expected failures: ``NewtonOptions`` and ``StaggeredOptions``
-(``ngcryo/solvers``) raise TypeError for a string tolerance and accept unchecked fields.
 """
 
 from __future__ import annotations
@@ -50,8 +47,6 @@ MATERIAL = nc.representative_cases()
 EXAMPLES = int(os.environ.get("NGCRYO_HYPOTHESIS_EXAMPLES", "60"))
 PROPS = settings(max_examples=EXAMPLES, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-#: for the strict expected failures: report the first bug, not an ExceptionGroup
-FIRST_BUG = settings(PROPS, report_multiple_bugs=False)
 
 # -- value strategies --------------------------------------------------------------------
 SPECIAL = st.sampled_from([0, 0.0, -0.0, -1, -1.0, 1, 1.0, 0.5, 2, -1e-300, 5e-324, 1e-12,
@@ -232,29 +227,57 @@ def test_time_step_options_are_accepted_or_named(name, value):
     _options_property(TimeStepOptions, TIME_STEP_RULES, name, value)
 
 
-@pytest.mark.xfail(strict=True, raises=(TypeError, AssertionError), reason=(
-    "ngcryo/solvers/newton.py: NewtonOptions(rtol='1e-6') raises TypeError "
-    "(\"'<' not supported between instances of 'int' and 'str'\") and max_growth, "
-    "reuse_factorization, max_chord_rate are not checked at all (max_growth='abc', "
-    "max_chord_rate=nan accepted); max_its=True is accepted as 1"))
-@FIRST_BUG
+@PROPS
 @given(name=st.sampled_from(sorted(NEWTON_RULES)), value=OPTION_VALUES)
 @example(name="rtol", value="1e-6")
 @example(name="max_growth", value="abc")
+@example(name="max_growth", value=10**400)
+@example(name="max_chord_rate", value=float("nan"))
+@example(name="max_its", value=True)
+@example(name="reuse_factorization", value=np.bool_(True))
 def test_newton_options_are_accepted_or_named(name, value):
+    """NewtonOptions: every field accepted with a usable value or refused by name."""
     _options_property(NewtonOptions, NEWTON_RULES, name, value)
 
 
-@pytest.mark.xfail(strict=True, raises=(TypeError, AssertionError), reason=(
-    "ngcryo/solvers/staggered.py: StaggeredOptions(rel_tol='1e-4') and "
-    "abs_tol='0' raise TypeError from the comparison; abs_tol=nan and accept_on_max='no' "
-    "are accepted"))
-@FIRST_BUG
+@PROPS
 @given(name=st.sampled_from(sorted(STAGGERED_RULES)), value=OPTION_VALUES)
 @example(name="rel_tol", value="1e-4")
 @example(name="abs_tol", value=float("nan"))
+@example(name="abs_tol", value="0")
+@example(name="accept_on_max", value="no")
 def test_staggered_options_are_accepted_or_named(name, value):
+    """StaggeredOptions: every field accepted with a usable value or refused by name."""
     _options_property(StaggeredOptions, STAGGERED_RULES, name, value)
+
+
+@pytest.mark.parametrize("cls, kwargs, message", [
+    (NewtonOptions, {"rtol": "1e-6"}, "NewtonOptions.rtol = '1e-6': must be a finite number "
+     "in (0, 1)"),
+    (NewtonOptions, {"max_growth": 10**400}, "NewtonOptions.max_growth = 1000"),
+    (NewtonOptions, {"max_chord_rate": 1.0}, "NewtonOptions.max_chord_rate = 1.0: must be a "
+     "finite number in (0, 1)"),
+    (NewtonOptions, {"max_its": True}, "NewtonOptions.max_its = True: must be an integer >= 1"),
+    (NewtonOptions, {"reuse_factorization": 1}, "NewtonOptions.reuse_factorization = 1: must "
+     "be True or False"),
+    (StaggeredOptions, {"abs_tol": float("nan")}, "StaggeredOptions.abs_tol = nan: must be a "
+     "finite number >= 0"),
+    (StaggeredOptions, {"accept_on_max": "no"}, "StaggeredOptions.accept_on_max = 'no': must "
+     "be True or False"),
+])
+def test_solver_option_messages(cls, kwargs, message):
+    """The refusal names ``Owner.field = value`` and what is allowed."""
+    with pytest.raises(ValueError) as err:
+        cls(**kwargs)
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_solver_options_accept_the_boundary_values():
+    """Values at the edges of the allowed ranges are kept as given."""
+    opts = NewtonOptions(max_its=np.int64(1), rtol=1e-300, max_growth=1e-9,
+                         reuse_factorization=False, max_chord_rate=0.999)
+    assert (opts.max_its, opts.rtol, opts.max_chord_rate) == (1, 1e-300, 0.999)
+    assert StaggeredOptions(abs_tol=0, max_its=1, accept_on_max=True).abs_tol == 0
 
 
 # -- scenes ------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceError
+from .options_check import require_bool, require_int, require_number
 
 __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
 
@@ -38,13 +39,11 @@ class NewtonOptions:
 
     def __post_init__(self):
         for name in ("max_its", "max_backtracks"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"NewtonOptions.{name} = {getattr(self, name)!r}: "
-                                 "must be an integer >= 1")
-        for name in ("rtol", "xtol"):
-            if not (0 < getattr(self, name) < 1):
-                raise ValueError(f"NewtonOptions.{name} = {getattr(self, name)!r}: "
-                                 "must lie in (0, 1)")
+            require_int(self, name, 1)
+        for name in ("rtol", "xtol", "max_chord_rate"):
+            require_number(self, name, 0.0, 1.0)
+        require_number(self, "max_growth", 0.0)
+        require_bool(self, "reuse_factorization")
 
 
 @dataclass

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from ngsolve import GridFunction, Integrate, InnerProduct
 
 from ..errors import ConvergenceError
+from .options_check import require_bool, require_int, require_number
 
 __all__ = ["StaggeredOptions", "StaggeredScheme", "StepReport"]
 
@@ -29,12 +30,10 @@ class StaggeredOptions:
     accept_on_max: bool = False
 
     def __post_init__(self):
-        if not isinstance(self.max_its, int) or self.max_its < 1:
-            raise ValueError(f"StaggeredOptions.max_its = {self.max_its!r}: must be an int >= 1")
-        if not (0 < self.rel_tol < 1):
-            raise ValueError(f"StaggeredOptions.rel_tol = {self.rel_tol!r}: must lie in (0, 1)")
-        if self.abs_tol < 0:
-            raise ValueError(f"StaggeredOptions.abs_tol = {self.abs_tol!r}: must be >= 0")
+        require_int(self, "max_its", 1)
+        require_number(self, "rel_tol", 0.0, 1.0)
+        require_number(self, "abs_tol", 0.0, closed_lo=True)
+        require_bool(self, "accept_on_max")
 
 
 @dataclass
