@@ -252,18 +252,18 @@ def test_staggered_options_are_accepted_or_named(name, value):
 
 
 @pytest.mark.parametrize("cls, kwargs, message", [
-    (NewtonOptions, {"rtol": "1e-6"}, "NewtonOptions.rtol = '1e-6': must be a finite number "
-     "in (0, 1)"),
+    (NewtonOptions, {"rtol": "1e-6"},
+     "NewtonOptions.rtol = '1e-6': must be a finite number in (0, 1)"),
     (NewtonOptions, {"max_growth": 10**400}, "NewtonOptions.max_growth = 1000"),
-    (NewtonOptions, {"max_chord_rate": 1.0}, "NewtonOptions.max_chord_rate = 1.0: must be a "
-     "finite number in (0, 1)"),
+    (NewtonOptions, {"max_chord_rate": 1.0},
+     "NewtonOptions.max_chord_rate = 1.0: must be a finite number in (0, 1)"),
     (NewtonOptions, {"max_its": True}, "NewtonOptions.max_its = True: must be an integer >= 1"),
-    (NewtonOptions, {"reuse_factorization": 1}, "NewtonOptions.reuse_factorization = 1: must "
-     "be True or False"),
-    (StaggeredOptions, {"abs_tol": float("nan")}, "StaggeredOptions.abs_tol = nan: must be a "
-     "finite number >= 0"),
-    (StaggeredOptions, {"accept_on_max": "no"}, "StaggeredOptions.accept_on_max = 'no': must "
-     "be True or False"),
+    (NewtonOptions, {"reuse_factorization": 1},
+     "NewtonOptions.reuse_factorization = 1: must be True or False"),
+    (StaggeredOptions, {"abs_tol": float("nan")},
+     "StaggeredOptions.abs_tol = nan: must be a finite number >= 0"),
+    (StaggeredOptions, {"accept_on_max": "no"},
+     "StaggeredOptions.accept_on_max = 'no': must be True or False"),
 ])
 def test_solver_option_messages(cls, kwargs, message):
     """The refusal names ``Owner.field = value`` and what is allowed."""

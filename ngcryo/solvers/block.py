@@ -50,8 +50,14 @@ class DirichletBC:
     def __init__(self, symbol: str, region: str, value, component: int | None = None):
         self.symbol, self.region, self.value, self.component = symbol, region, value, component
 
+    @property
+    def time_dependent(self) -> bool:
+        """True for ``value(t)``; a CoefficientFunction is callable (on mesh points) but fixed."""
+        return callable(self.value) and not isinstance(self.value, CoefficientFunction)
+
     def evaluate(self, t: float):
-        return self.value(t) if callable(self.value) else self.value
+        """The boundary value at time t (a number or a CoefficientFunction)."""
+        return self.value(t) if self.time_dependent else self.value
 
 
 class Block:
@@ -148,7 +154,7 @@ class Block:
         solve and no boundary data of this block depends on time."""
         if not self.lazy or self._inputs_at_solve is None:
             return True
-        if any(callable(bc.value) for bc in self.bcs):
+        if any(bc.time_dependent for bc in self.bcs):
             return True
         return any(np.max(np.abs(self.store.gf[s].vec.FV().NumPy() - self._inputs_at_solve[s]),
                           initial=0.0) > tol for s, tol in self.lazy.items())
