@@ -11,6 +11,8 @@ Lifecycle (FESTIM/dream_solver style)::
 Backward Euler in time. A failed step (Newton or staggered divergence, NaN, phi or d out of
 [0, 1] beyond ``scene.bounds_tol``) is undone and retried with a smaller step; the step grows
 back after easy steps, never beyond ``scene.dt``, and always lands on the output times.
+Below ``dt_min`` the run stops with a ``SimulationError`` whose message lists every retry's
+residuals and a remedy (``ngcryo.diagnostics``).
 
 Multirate (``scene.substep``): the first block (e.g. heat + freezing, whose Newton needs
 steps of ~0.01 s in the representative cases) runs its own adaptive backward-Euler substeps
@@ -27,6 +29,7 @@ import numpy as np
 from ngsolve import (VERTEX, CoefficientFunction, Integrate, NodeId, Parameter, TaskManager,
                      ds)
 
+from .diagnostics import stop_message
 from .errors import BoundsError, ConvergenceError, SimulationError
 from .physics.base import Context
 from .physics.damage import DamageField
@@ -178,6 +181,7 @@ class Simulation:
                 step_dt = next_target - self.t
             retries = 0
             failures = []
+            attempts = []
             while True:
                 wall0 = _time.perf_counter()
                 try:
@@ -199,14 +203,14 @@ class Simulation:
                     self._undo()
                     retries += 1
                     failures.append(f"dt = {step_dt:.4g} s: {err}")
+                    attempts.append((step_dt, err))
                     step_dt *= s.time_step.cutback
                     self.easy_steps = 0
                     if step_dt < dt_min:
-                        raise SimulationError(
-                            f"step {self.step_count + 1} at t = {self.t:.6g} s: cut below "
-                            f"dt_min = {dt_min:.3g} s after {retries} retries; last failure: "
-                            f"{err}. Remedy: a smaller dt, a finer mesh, or check the "
-                            "boundary data.") from err
+                        raise SimulationError(stop_message(
+                            self.step_count + 1, self.t, dt_min, attempts,
+                            {b.name: b.symbols for b in self.blocks},
+                            None if s.substep is None else self.blocks[0].name)) from err
             self.store.accept()
             if "damage" in self.fields:
                 self.fields["damage"].accept_history()

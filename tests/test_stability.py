@@ -308,17 +308,28 @@ def test_stopped_run_diagnostic(tmp_path):
     assert rec["cause_field"] == "mechanics" and len(rec["cause_history"]) >= 1
 
 
-@pytest.mark.xfail(strict=True, reason="the stop message carries only the last iteration's "
-                   "residual per unknown of the last failed attempt ('line search failed at "
-                   "iteration 19 (residual per unknown [3.4, 1.1e-09] ...)'); the history "
-                   "is only on err.__cause__.history, and the remedy ('a smaller dt, a finer "
-                   "mesh') does not help this failure (every dt and n = 12-24 fail)")
 def test_stopped_run_message_has_residual_history(tmp_path):
-    """Issue 5 asks the stop message itself for the residual history: at least two
-    iterations' norms of the failing solve."""
+    """Issue 5 asks the stop message itself for the residual history: one line per retry
+    with the first and last residual norms of the failing solve (equal to those on
+    ``err.__cause__.history`` for the last retry), that the step size does not matter here,
+    and the remedy for a mechanics line-search failure (not 'a smaller dt')."""
     rec = _record(next(r for r in ROWS if r.id == "fixed-eps0=0.09"), tmp_path)
-    vectors = re.findall(r"\[[-+0-9.e]+(?:, [-+0-9.e]+)*\]", rec["error"])
-    assert len(vectors) >= 2, rec["error"]
+    msg = rec["error"]
+    vectors = re.findall(r"\[[-+0-9.e]+(?:, [-+0-9.e]+)*\]", msg)
+    assert len(vectors) >= 2, msg
+    retries = int(re.search(r"after (\d+) retries", msg).group(1))
+    lines = [ln for ln in msg.splitlines() if ln.startswith("  dt = ")]
+    assert len(lines) == retries >= 2, msg
+    first, last = rec["cause_history"][0], rec["cause_history"][-1]
+    shown = "[" + ", ".join(f"{v:.3g}" for v in first) + "] -> [" + ", ".join(
+        f"{v:.3g}" for v in last) + f"] ({len(rec['cause_history'])} iterates)"
+    assert lines[-1].endswith("mechanics: " + shown), (lines[-1], shown)
+    assert "a smaller dt does not help" in msg
+    assert "failing: mechanics (Newton line search)" in msg
+    remedy = next(ln for ln in msg.splitlines() if ln.startswith("Remedy:"))
+    assert "eps0" in remedy and "k_res" in remedy and "smaller dt" not in remedy, remedy
+    # the first retry is the damage-increment control redoing a step: no failure, no remedy
+    assert "Also failed (damage-increment control" not in msg, msg
 
 
 # -- no volumetric locking at K / mu = 1e4 ----------------------------------------------------
