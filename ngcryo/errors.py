@@ -20,7 +20,9 @@ class ConvergenceError(RuntimeError):
 
 
 class BoundsError(ConvergenceError):
-    """A bounded field (phi or d) left [0, 1] by more than the tolerance, or became NaN."""
+    """A step's state is unusable: phi or d left [0, 1] by more than the tolerance, an
+    unknown or the damage history H is non-finite, or an element is inverted (det F <= 0 at
+    an integration point). ``field`` names the symbol (``u`` for det F, ``H``)."""
 
 
 class SimulationError(RuntimeError):

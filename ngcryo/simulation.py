@@ -9,10 +9,11 @@ Lifecycle (FESTIM/dream_solver style)::
     # or: sim.run() -> list of StepInfo
 
 Backward Euler in time. A failed step (Newton or staggered divergence, NaN, phi or d out of
-[0, 1] beyond ``scene.bounds_tol``) is undone and retried with a smaller step; the step grows
-back after easy steps, never beyond ``scene.dt``, and always lands on the output times.
-Below ``dt_min`` the run stops with a ``SimulationError`` whose message lists every retry's
-residuals and a remedy (``ngcryo.diagnostics``).
+[0, 1] beyond ``scene.bounds_tol``, an inverted element or a non-finite damage history) is
+undone and retried with a smaller step; the step grows back after easy steps, never beyond
+``scene.dt``, and always lands on the output times. Below ``dt_min`` the run stops with a
+``SimulationError`` whose message lists every retry's residuals and a remedy
+(``ngcryo.diagnostics``).
 
 Multirate (``scene.substep``): the first block (e.g. heat + freezing, whose Newton needs
 steps of ~0.01 s in the representative cases) runs its own adaptive backward-Euler substeps
@@ -26,8 +27,9 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-from ngsolve import (VERTEX, CoefficientFunction, Integrate, NodeId, Parameter, TaskManager,
-                     ds)
+from ngsolve import (VERTEX, CoefficientFunction, Det, Grad, GridFunction, Id, Integrate,
+                     NodeId, Parameter, TaskManager, ds)
+from ngsolve.comp import IntegrationRuleSpace
 
 from .diagnostics import stop_message
 from .errors import BoundsError, ConvergenceError, SimulationError
@@ -93,6 +95,7 @@ class Simulation:
         self.step_count = 0
         self.history: list[StepInfo] = []
         self._step_start = None
+        self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -350,16 +353,62 @@ class Simulation:
             self.fields["damage"].restore_history()
 
     def _check_bounds(self, symbols=None) -> None:
+        """BoundsError (a ConvergenceError: the step is cut) on a non-finite unknown, phi or
+        d beyond ``scene.bounds_tol`` of [0, 1], det F <= 0 at an integration point (after a
+        mechanics solve), or a non-finite history H (full steps). The error carries the
+        residual history of the block that produced the field."""
         tol = self.scene.bounds_tol
-        for sym in symbols or self.store.gf:
+        checked = list(symbols or self.store.gf)
+        for sym in checked:
             values = self.store.gf[sym].vec.FV().NumPy()
             if not np.all(np.isfinite(values)):
-                raise BoundsError(f"{sym} has non-finite values", sym)
+                raise self._bounds_error(sym, f"{sym} has {int(np.sum(~np.isfinite(values)))}"
+                                         f" non-finite values of {values.size}")
             if sym in ("phi", "d"):
                 lo, hi = float(values.min()), float(values.max())
                 if lo < -tol or hi > 1 + tol:
-                    raise BoundsError(f"{sym} left [0, 1] beyond bounds_tol = {tol}: "
-                                      f"min {lo:.4g}, max {hi:.4g}", sym)
+                    raise self._bounds_error(sym, f"{sym} left [0, 1] beyond bounds_tol = "
+                                             f"{tol}: min {lo:.4g}, max {hi:.4g}")
+        if "u" in checked:
+            bad, total, lowest = self._inverted()
+            if bad:
+                raise self._bounds_error("u", f"u: det(I + grad u) <= 0 at {bad} of {total} "
+                                         f"integration points (min {lowest:.3g}): inverted "
+                                         "elements")
+        if symbols is None and "damage" in self.fields:
+            h = self.fields["damage"].history.vec.FV().NumPy()
+            if not np.all(np.isfinite(h)):
+                raise self._bounds_error("H", f"the damage history H has "
+                                         f"{int(np.sum(~np.isfinite(h)))} non-finite values "
+                                         f"of {h.size} (integration points)")
+
+    def _bounds_error(self, sym: str, message: str) -> BoundsError:
+        """BoundsError for ``sym``, naming and carrying the residuals of its block (H: the
+        mechanics block, whose state defines it)."""
+        owner = "u" if sym == "H" else sym
+        block = next((b for b in self.blocks if owner in b.symbols), None)
+        if block is None:
+            return BoundsError(f"bounds: {message}", sym)
+        return BoundsError(f"bounds ({block.name}): {message}", sym,
+                           block.last_report.residuals)
+
+    def _inverted(self) -> tuple[int, int, float]:
+        """(integration points with det F <= 0 or NaN, points, smallest det F).
+
+        det F = det(I + grad u) is interpolated on the damage history's
+        IntegrationRuleSpace (order 2 x displacement order), or on one of that order
+        without damage."""
+        if self._det_F is None:
+            space = (self.fields["damage"].history.space if "damage" in self.fields else
+                     IntegrationRuleSpace(self.mesh, order=2 * self.scene.displacement_order))
+            J = Det(Id(self.mesh.dim) + Grad(self.store.gf["u"]))
+            self._det_F = (GridFunction(space), J.Compile())
+        work, J = self._det_F
+        work.Interpolate(J)
+        values = work.vec.FV().NumPy()
+        bad = ~(values > 0.0)  # NaN counts as inverted
+        finite = values[np.isfinite(values)]
+        return int(np.sum(bad)), values.size, float(np.min(finite, initial=np.inf))
 
     # -- quantities ----------------------------------------------------------------------
     def quantity(self, name: str):
