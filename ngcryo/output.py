@@ -740,8 +740,9 @@ def summary(sim, wall_time: float | None = None) -> dict:
     quadrature-point values, exact), present only when the field is active. Cost counters
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
     block), ``factorizations``, ``retries``, ``substeps`` (multirate (T, phi) substeps),
-    ``unconverged_steps`` (steps accepted at the staggered pass limit), ``step_wall`` [s]; plus ``time`` (simulated,
-    [s]) and ``wall_time`` [s] as given.
+    ``substep_retries`` (failed (T, phi) substeps, cut back and redone), ``unconverged_steps``
+    (steps accepted at the staggered pass limit), ``step_wall`` [s]; plus ``time``
+    (simulated, [s]) and ``wall_time`` [s] as given.
 
     Parameters
     ----------
@@ -791,6 +792,8 @@ def summary(sim, wall_time: float | None = None) -> dict:
         "factorizations": int(sum(i.report.factorizations for i in sim.history)),
         "retries": int(sum(i.retries for i in sim.history)),
         "substeps": int(sum(getattr(i.report, "substeps", 0) for i in sim.history)),
+        "substep_retries": int(sum(getattr(i.report, "substep_retries", 0)
+                                   for i in sim.history)),
         "unconverged_steps": int(sum(not i.report.converged for i in sim.history)),
         "step_wall": float(sum(i.wall for i in sim.history)),
         "wall_time": None if wall_time is None else float(wall_time),

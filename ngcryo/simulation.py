@@ -96,6 +96,7 @@ class Simulation:
         self.history: list[StepInfo] = []
         self._step_start = None
         self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
+        self._substep_retries = 0  # failed (T, phi) substeps in the current step
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -185,6 +186,7 @@ class Simulation:
             retries = 0
             failures = []
             attempts = []
+            self._substep_retries = 0
             while True:
                 wall0 = _time.perf_counter()
                 try:
@@ -214,6 +216,7 @@ class Simulation:
                             self.step_count + 1, self.t, dt_min, attempts,
                             {b.name: b.symbols for b in self.blocks},
                             None if s.substep is None else self.blocks[0].name)) from err
+            report.substep_retries = self._substep_retries
             self.store.accept()
             if "damage" in self.fields:
                 self.fields["damage"].accept_history()
@@ -299,7 +302,8 @@ class Simulation:
 
         The substep grows by ``time_step.growth`` after a solve of at most 4 Newton
         iterations, shrinks by 0.7 after more than 8, and is cut by ``time_step.cutback``
-        on failure; below ``substep / 1024`` the whole step fails (and is cut).
+        on failure (counted in ``_substep_retries``, the step report's ``substep_retries``);
+        below ``substep / 1024`` the whole step fails (and is cut).
         """
         s, ts = self.scene, self.scene.time_step
         block = self.blocks[0]
@@ -321,6 +325,7 @@ class Simulation:
                 rep = block.solve(tau + h_try, first_pass=True, force=True)
                 self._check_bounds(symbols)
             except ConvergenceError as err:
+                self._substep_retries += 1
                 for sym in symbols:
                     self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
                 h = h_try * ts.cutback

@@ -228,8 +228,8 @@ def run_row(row: Row, size: int | None = None, end_time: float | None = None,
     if folder is not None:  # what a run writes: strict JSON, read back
         data = json.loads(write_summary(folder / "summary.json", data).read_text())
     rec["summary_null"] = [p for p in _finite_json(data) if p not in _OPTIONAL]
-    for key in ("steps", "retries", "substeps", "unconverged_steps", "d_max", "phi_min",
-                "phi_max", "T_min", "T_max", "P22_abs_max", "time"):
+    for key in ("steps", "retries", "substeps", "substep_retries", "unconverged_steps",
+                "d_max", "phi_min", "phi_max", "T_min", "T_max", "P22_abs_max", "time"):
         rec[key] = data.get(key)
     rec["substep_failures"] = counts["substep_failures"]
     rec["wall"] = wall
@@ -239,7 +239,8 @@ def run_row(row: Row, size: int | None = None, end_time: float | None = None,
 def _stats_line(rec) -> str:
     return (f"{rec['row']} (n = {rec['n']}, end {rec['end_time']} s): {rec['outcome']}, "
             f"steps {rec['steps']}, retries {rec['retries']}, substeps {rec['substeps']} "
-            f"(Newton failures {rec['substep_failures']}), unconverged "
+            f"(Newton failures {rec['substep_failures']}, substep_retries "
+            f"{rec['substep_retries']}), unconverged "
             f"{rec['unconverged_steps']}, dt {rec['dt_min_taken']:.3g}..{rec['dt_max_taken']:.3g}"
             f" s, d_max {rec['d_max']}, J_min {rec['J_min']:.3g}, wall {rec['wall']:.1f} s"
             + (f"; stopped: {rec['error']}" if rec["error"] else ""))
@@ -285,7 +286,8 @@ def test_stability_row(row, tmp_path, record_property):
     remedy; its step-control statistics are recorded."""
     rec = _record(row, tmp_path)
     for key in ("outcome", "steps", "retries", "substeps", "substep_failures",
-                "unconverged_steps", "wall", "d_max", "J_min", "bounds_excursion"):
+                "substep_retries", "unconverged_steps", "wall", "d_max", "J_min",
+                "bounds_excursion"):
         record_property(key, rec[key])
     print(_stats_line(rec))
     if rec["outcome"] == "stopped":

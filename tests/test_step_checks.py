@@ -1,11 +1,15 @@
 """What every step is checked for, and what the step report counts (issue 5).
 
 * det F = det(I + grad u) <= 0 at an integration point (an inverted element) and a
-  non-finite damage history H are refused with a BoundsError, which cuts the step.
+  non-finite damage history H are refused with a BoundsError, which cuts the step;
+* failed (T, phi) substeps are counted (``StepReport.substep_retries``, summed in
+  ``summary.json``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import re
 
 import numpy as np
@@ -13,8 +17,11 @@ import pytest
 from ngsolve import IfPos, x
 
 import ngcryo as nc
+from ngcryo.case_runner import make_case
 from ngcryo.errors import BoundsError, ConvergenceError, SimulationError
 from ngcryo.geometry import square_mesh
+from ngcryo.output import summary
+from ngcryo.scene import TimeStepOptions
 
 L = 1e-2  #: side of the square [m]
 
@@ -87,3 +94,43 @@ def test_compression_through_zero_volume_stops_before_inverting():
     assert m and all(a == b for a, b in m), msg  # det F uniform: all points at once
     assert "failing: u (inverted elements or non-finite H)" in msg
     assert "Remedy: elements invert" in msg
+
+
+def _case1_large_substeps():
+    """Case I at 8 x 8 to 1 s with dt = substep = 0.2 s (10 x the default substep) and no
+    damage-increment control: the (T, phi) Newton fails on some 0.2 s substeps."""
+    case = make_case("case1", mesh_size=8, end_time=1.0)
+    return dataclasses.replace(case.scene, substep=0.2, dt=0.2, time_step=TimeStepOptions())
+
+
+def test_failed_substeps_are_counted():
+    """StepReport.substep_retries counts every cut (T, phi) substep; summary.json sums them.
+    The independent count wraps the (T, phi) block's Newton and the substeps' bounds check
+    (the only places a substep fails); the run completes."""
+    sim = nc.Simulation(_case1_large_substeps())
+    failures = {"n": 0}
+    solve, check = sim.blocks[0].solve, sim._check_bounds
+
+    def counting_solve(*args, **kwargs):
+        try:
+            return solve(*args, **kwargs)
+        except ConvergenceError:
+            failures["n"] += 1
+            raise
+
+    def counting_check(symbols=None):
+        try:
+            return check(symbols)
+        except BoundsError:
+            if symbols is not None:
+                failures["n"] += 1
+            raise
+
+    sim.blocks[0].solve, sim._check_bounds = counting_solve, counting_check
+    sim.run()
+    data = summary(sim)
+    assert math.isclose(sim.t, 1.0, rel_tol=1e-12)
+    assert failures["n"] > 0
+    assert data["substep_retries"] == failures["n"]
+    assert data["substep_retries"] == sum(i.report.substep_retries for i in sim.history)
+    assert data["substeps"] == sum(i.report.substeps for i in sim.history) >= 5

@@ -38,7 +38,9 @@ class StaggeredOptions:
 
 @dataclass
 class StepReport:
-    """What one time step cost: staggered passes, Newton iterations and factorizations."""
+    """What one time step cost: staggered passes, Newton iterations and factorizations;
+    accepted (T, phi) substeps and the failed ones (``substep_retries``: cut back and redone,
+    in all attempts of the step)."""
 
     passes: int = 0
     converged: bool = True
@@ -46,6 +48,7 @@ class StepReport:
     factorizations: int = 0
     changes: list = field(default_factory=list)
     substeps: int = 0
+    substep_retries: int = 0
 
 
 class StaggeredScheme:
