@@ -372,7 +372,7 @@ def test_no_volumetric_locking_at_K_over_mu_1e4():
 # -- the matrix as a table (docs/stability.md) ------------------------------------------------
 def _table(records, rows) -> str:
     lines = [("| row | setting | n | end [s] | outcome | steps | retries | substeps "
-              "(Newton failures) | unconverged | dt taken [s] | d_max | wall [s] |"),
+              "(failed) | unconverged | dt taken [s] | d_max | wall [s] |"),
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
         outcome = r["outcome"]
@@ -384,13 +384,13 @@ def _table(records, rows) -> str:
                     row.expect(r)
             except AssertionError as err:
                 outcome = f"converged, but: {str(err).splitlines()[0]}"
-        else:
-            outcome = f"stopped: {r['error']}"
+        else:  # the headline of the stop message (the rest is printed on stderr)
+            outcome = f"stopped: {r['error'].splitlines()[0]}"
         dts = ("-" if r["dt_max_taken"] == 0 else
                f"{r['dt_min_taken']:.3g} .. {r['dt_max_taken']:.3g}")
         lines.append(f"| {r['row']} | {r['setting']} | {r['n']} | {r['end_time']:g} | "
                      f"{outcome} | {r['steps']} | {r['retries']} | {r['substeps']} "
-                     f"({r['substep_failures']}) | {r['unconverged_steps']} | {dts} | "
+                     f"({r['substep_retries']}) | {r['unconverged_steps']} | {dts} | "
                      f"{r['d_max']:.3g} | {r['wall']:.1f} |")
     return "\n".join(lines)
 
