@@ -21,6 +21,8 @@ Choices the paper leaves open (also in docs/modelling-choices.md):
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -99,6 +101,11 @@ DAMAGE_INCREMENT = 0.005
 #: Newton tolerance of the cases: fields agree with rtol = 1e-9 runs to ~1e-8 relative
 #: (Case I, 40^2, 3 s: d 3e-9, P22 2e-8) at a third of the mechanics iterations
 CASE_NEWTON = NewtonOptions(rtol=1e-6, xtol=1e-6)
+#: mechanics: a monotone line search (no full step that raises the residual) and more
+#: iterations -- a confined, damaged zone under compression (Case IV) makes the
+#: non-monotone step of the (T, phi) block cycle, and converges monotonically in ~30
+#: iterations (docs/modelling-choices.md, "Case IV")
+CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50)
 #: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d); a step
 #: where a crack runs unstably (Case IV) is accepted after 50 passes and counted in
 #: summary.json as ``unconverged_steps`` (as in the SENT validation)
@@ -116,6 +123,7 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
     return Scene(mesh=mesh, material=material, physics=PHYSICS, end_time=end_time, dt=dt,
                  output_times=tuple(t for t in instants if t <= end_time),
                  groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON,
+                 newton_by_field={"mechanics": CASE_MECHANICS_NEWTON},
                  staggered=CASE_STAGGERED,
                  time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT}), **kw)
 
@@ -218,8 +226,17 @@ def _boundary_distance(mesh, side: float):
 def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
           **overrides) -> Case:
     """Case IV (§5.4): kidney-like shape, T = 193 K and u = 0 on the whole boundary;
-    G_c = 1 N/m, mu = 1 kPa (K = 1 MPa), beta = 8e-3 J/m, end tau = 0.00712 (~1.22 s)."""
-    overrides = {"G_c": 1.0, "mu": 1e3, "beta": 8e-3, **overrides}
+    G_c = 1 N/m, mu = 1 kPa (K = 1 MPa), beta = 8e-3 J/m, end tau = 0.00712 (~1.22 s).
+
+    Damage keeps the volumetric stiffness of compressed points (``compression="intact"``,
+    see DamageParameters; damage is still driven by the full psi_0). With the paper's
+    ``compression="degraded"`` the confined, all-compressed sample forms compaction bands
+    in which the damaged material is crushed towards zero volume (J^e -> 0, unstable at
+    fixed load): the run stops at t = 0.35 s (maxh L_R/40) or 0.39 s (L_R/80) with
+    inverted elements or a stalled mechanics Newton (docs/modelling-choices.md, "Case
+    IV"). ``case4(compression="degraded")`` runs the paper's model.
+    """
+    overrides = {"G_c": 1.0, "mu": 1e3, "beta": 8e-3, "compression": "intact", **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     mesh = kidney_mesh(L_R, maxh=maxh)

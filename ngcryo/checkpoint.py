@@ -131,6 +131,8 @@ def fingerprint(sim) -> dict:
         "time_step": _plain(s.time_step),
         "substep": _plain(getattr(s, "substep", None)),
     }
+    if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
+        fp["newton_by_field"] = _plain(dict(s.newton_by_field))
     if "damage" in sim.fields:
         fp["ndof"]["H"] = int(sim.fields["damage"].history.space.ndof)
     return fp

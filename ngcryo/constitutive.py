@@ -24,6 +24,9 @@ __all__ = [
     "degradation",
     "crack_density",
     "neo_hooke_energy",
+    "neo_hooke_parts",
+    "volumetric_degradation",
+    "degraded_energy",
     "linear_elastic_energy",
     "elastic_energy",
     "entropy",
@@ -94,6 +97,37 @@ def _embedded_invariants(F, eps_T):
     return trace_C / lam_ph**2, J / lam_ph**3
 
 
+def neo_hooke_parts(F, eps_T, elastic: ElasticParameters, pressure=None):
+    """(isochoric, volumetric, ln J^e) of :func:`neo_hooke_energy`, for degrading them apart."""
+    trace_Ce, Je = _embedded_invariants(F, eps_T)
+    isochoric = 0.5 * elastic.mu * (Je ** (-2.0 / 3.0) * trace_Ce - 3.0)
+    ln_Je = log(Je)
+    if pressure is None:
+        return isochoric, 0.5 * elastic.K * ln_Je**2, ln_Je
+    return isochoric, pressure * ln_Je - pressure**2 / (2.0 * elastic.K), ln_Je
+
+
+def volumetric_degradation(d, ln_Je, damage: DamageParameters):
+    """Factor of the volumetric energy: g_d(d), or 1 under compression (ln J^e < 0) when
+    ``damage.compression == "intact"`` (see DamageParameters)."""
+    g = degradation(d, damage)
+    if damage.compression == "degraded":
+        return g
+    return IfPos(ln_Je, g, 1.0)
+
+
+def degraded_energy(grad_u, eps_T, d, elastic: ElasticParameters, damage: DamageParameters,
+                    pressure=None):
+    """psi_el: the energy with damage, g_d psi_0 (paper §3.1) or, with
+    ``damage.compression == "intact"``, g_d psi_iso + g_v psi_vol (volumetric_degradation)."""
+    g = degradation(d, damage)
+    if damage.compression == "degraded" or elastic.model == "linear":
+        return g * elastic_energy(grad_u, eps_T, elastic, pressure)
+    F = Id(grad_u.dims[0]) + grad_u
+    isochoric, volumetric, ln_Je = neo_hooke_parts(F, eps_T, elastic, pressure)
+    return g * isochoric + volumetric_degradation(d, ln_Je, damage) * volumetric
+
+
 def neo_hooke_energy(F, eps_T, elastic: ElasticParameters, pressure=None):
     """Undegraded slightly compressible neo-Hookean energy psi_0 [J/m^3] (paper §3.1).
 
@@ -104,11 +138,8 @@ def neo_hooke_energy(F, eps_T, elastic: ElasticParameters, pressure=None):
     volumetric part is replaced by ``p ln J^e - p^2 / (2K)``, whose stationary point in p is
     p = K ln J^e and recovers psi_0; this removes volumetric locking for K >> mu.
     """
-    trace_Ce, Je = _embedded_invariants(F, eps_T)
-    isochoric = 0.5 * elastic.mu * (Je ** (-2.0 / 3.0) * trace_Ce - 3.0)
-    if pressure is None:
-        return isochoric + 0.5 * elastic.K * log(Je) ** 2
-    return isochoric + pressure * log(Je) - pressure**2 / (2.0 * elastic.K)
+    isochoric, volumetric, _ = neo_hooke_parts(F, eps_T, elastic, pressure)
+    return isochoric + volumetric
 
 
 def linear_elastic_energy(grad_u, eps_T, elastic: ElasticParameters):

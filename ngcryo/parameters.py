@@ -173,13 +173,27 @@ class DamageParameters(_Validated):
         l: regularization length [m].
         k_res: residual stiffness: g_d(d) = (1 - k_res)(1-d)^2 + k_res, keeps the tangent of a fully
             damaged zone non-singular (documented in docs/modelling-choices.md).
+        compression: what damage degrades under volumetric compression (J^e < 1).
+            ``"degraded"`` (the paper, §3.1: g_d multiplies the whole energy) or
+            ``"intact"``: the volumetric energy of a compressed point keeps its full
+            stiffness (a damaged zone cannot be crushed to zero volume) while the isochoric
+            and the tensile volumetric parts are degraded; damage is still driven by the
+            full undegraded psi_0 (the paper's choice that tissue damages under compression
+            too). Finite-strain models only; see docs/modelling-choices.md, "Case IV".
     """
 
     G_c: float = 1.5
     l: float = 0.5e-3
     k_res: float = 1e-6
+    compression: str = "degraded"
     _rules = {"G_c": {"positive": True}, "l": {"positive": True},
               "k_res": {"interval": (0.0, 0.1)}}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.compression not in ("degraded", "intact"):
+            raise ValueError(f"DamageParameters.compression = {self.compression!r}: must be "
+                             "'degraded' (the paper) or 'intact'")
 
 
 @dataclass(frozen=True)
@@ -197,6 +211,10 @@ class Material:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"Material.{name} = {getattr(self, name)!r}: "
                                  f"must be a {cls.__name__}")
+        if self.damage.compression != "degraded" and self.elastic.model == "linear":
+            raise ValueError(f"DamageParameters.compression = {self.damage.compression!r}: "
+                             "needs ElasticParameters.model = 'neo-hookean' (the linear model "
+                             "degrades the whole energy)")
 
     def with_values(self, **values: float) -> "Material":
         """Return a copy with parameters replaced by ``name=value`` (e.g. ``G_c=1.0``).

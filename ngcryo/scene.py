@@ -180,6 +180,11 @@ class Scene:
             end of the previous step; the later blocks (quasi-static mechanics, damage) are
             then solved once per step ``dt`` and staggered among themselves. Documented
             and measured in docs/modelling-choices.md.
+        newton: Newton options of every block, unless ``newton_by_field`` names one of the
+            block's fields.
+        newton_by_field: field -> NewtonOptions for the block that contains that field, e.g.
+            a monotone line search for mechanics (``{"mechanics": NewtonOptions(
+            max_growth=1.0)}``) while (T, phi) keeps the non-monotone one.
     """
 
     mesh: Any
@@ -203,6 +208,7 @@ class Scene:
     compile: str = "fast"
     substep: float | None = None
     newton: NewtonOptions = field(default_factory=NewtonOptions)
+    newton_by_field: dict[str, NewtonOptions] = field(default_factory=dict)
     staggered: StaggeredOptions = field(default_factory=StaggeredOptions)
     time_step: TimeStepOptions = field(default_factory=TimeStepOptions)
     name: str = "scene"
@@ -249,6 +255,7 @@ class Scene:
         self._validate_options()
         self._validate_lazy(physics)
         self._validate_groups()
+        self._validate_newton_by_field(physics)
         self._validate_substep()
         self._validate_mesh()
         self._validate_boundaries(physics)
@@ -302,6 +309,28 @@ class Scene:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"Scene.{name} = {getattr(self, name)!r}: must be a "
                                  f"{cls.__name__}")
+
+    def _validate_newton_by_field(self, physics) -> None:
+        if not isinstance(self.newton_by_field, Mapping):
+            raise ValueError(f"Scene.newton_by_field = {self.newton_by_field!r}: must be a dict "
+                             "{field: NewtonOptions}")
+        for f, options in self.newton_by_field.items():
+            if not isinstance(f, str) or f not in physics:
+                raise ValueError(f"Scene.newton_by_field[{f!r}]: must name an active field; "
+                                 f"active (Scene.physics): {list(physics)}")
+            if not isinstance(options, NewtonOptions):
+                raise ValueError(f"Scene.newton_by_field[{f!r}] = {options!r}: must be a "
+                                 "NewtonOptions")
+        for group in self.resolved_groups():
+            named = [f for f in group if f in self.newton_by_field]
+            if len({self.newton_by_field[f] for f in named}) > 1:
+                raise ValueError(f"Scene.newton_by_field: fields {named} are solved in one "
+                                 f"block (group {list(group)}) but given different options")
+
+    def newton_options(self, group) -> NewtonOptions:
+        """The Newton options of the block that solves ``group`` (see ``newton_by_field``)."""
+        return next((self.newton_by_field[f] for f in group if f in self.newton_by_field),
+                    self.newton)
 
     def _validate_lazy(self, physics) -> None:
         if not isinstance(self.lazy, Mapping):

@@ -83,7 +83,7 @@ class Simulation:
         bcs = self._dirichlet_bcs()
         fixed = self._pinned_dofs()
         self.blocks = [Block([self.fields[f] for f in group], self.store, self.ctx, bcs, fixed,
-                             scene.newton, compile=scene.compile,
+                             scene.newton_options(group), compile=scene.compile,
                              lazy={s: tol for f in group
                                    for s, tol in scene.lazy.get(f, {}).items()
                                    if s in self.store.gf})

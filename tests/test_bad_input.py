@@ -136,6 +136,17 @@ CASES = [
     ("mechanics formulation", lambda: _simulate(physics=["mechanics"],
                                                 mechanics_formulation="hybrid"),
      [r"Scene\.mechanics_formulation = 'hybrid'"]),
+    ("damage compression", lambda: nc.representative_cases(compression="crushed"),
+     [r"DamageParameters\.compression = 'crushed'", r"'degraded'", r"'intact'"]),
+    # per-field Newton options
+    ("newton_by_field inactive", lambda: _simulate(
+        newton_by_field={"mechanics": nc.NewtonOptions()}),
+     [r"Scene\.newton_by_field\['mechanics'\]", r"active field"]),
+    ("newton_by_field type", lambda: _simulate(newton_by_field={"thermal": {"max_its": 3}}),
+     [r"Scene\.newton_by_field\['thermal'\] = \{'max_its': 3\}", r"NewtonOptions"]),
+    ("newton_by_field conflict", lambda: _simulate(newton_by_field={
+        "thermal": nc.NewtonOptions(max_its=3), "freezing": nc.NewtonOptions(max_its=4)}),
+     [r"Scene\.newton_by_field", r"one block"]),
 ]
 
 

@@ -61,3 +61,16 @@ def test_existing_output_folder_is_refused(tmp_path):
     with pytest.raises(ValueError, match="not empty"):
         run_case(make_case("case1", mesh_size=10, end_time=0.01), tmp_path, progress=False)
     assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_blocks_take_their_fields_newton_options():
+    """Scene.newton_by_field: the cases' mechanics block has the monotone line search, the
+    (T, phi) and damage blocks the scene-wide options."""
+    from ngcryo.cases import CASE_MECHANICS_NEWTON, CASE_NEWTON, case1
+    from ngcryo.simulation import Simulation
+
+    sim = Simulation(case1(n=4, end_time=0.1).scene)
+    options = {b.name: b.options for b in sim.blocks}
+    assert options["mechanics"] is CASE_MECHANICS_NEWTON
+    assert options["mechanics"].max_growth == 1.0
+    assert options["thermal+freezing"] is CASE_NEWTON and options["damage"] is CASE_NEWTON

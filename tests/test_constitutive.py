@@ -214,3 +214,47 @@ def test_elastic_energy_2d_equals_3d(model, eps_T):
     if model == "linear":  # and both equal the numpy formula
         assert value(elastic_energy(G2, eps_T, el)) == pytest.approx(
             numpy_linear_energy(H3, eps_T, el.lame_lambda, el.mu), rel=1e-12)
+
+
+# ------------------------------------------------ damage under volumetric compression
+@pytest.mark.parametrize("l1, l2, d", [(0.95, 0.97, 0.6), (1.04, 1.02, 0.6), (0.9, 1.08, 0.3)])
+def test_intact_compression_degrades_only_isochoric_and_tensile_volume(l1, l2, d):
+    """``DamageParameters.compression = "intact"``: P = g_d P_iso + g_v P_vol with g_v = 1 for
+    J < 1 and g_d for J > 1, from the paper's closed-form pure-stretch stresses (§4.2) split
+    into isochoric (mu) and volumetric (K) parts; "degraded" (the paper) is g_d P."""
+    from ngcryo.constitutive import degraded_energy
+
+    grad_u, _ = matrix_cf(np.diag([l1 - 1.0, l2 - 1.0]))
+    iso = np.array(paper_P11_P22(l1, l2, EL.mu, 0.0))
+    vol = np.array(paper_P11_P22(l1, l2, 0.0, EL.K))
+    g = (1 - d) ** 2
+    for mode, g_v in (("degraded", g), ("intact", 1.0 if l1 * l2 < 1 else g)):
+        dmg = DamageParameters(k_res=0.0, compression=mode)
+        P = value(degraded_energy(grad_u, 0.0, d, EL, dmg).Diff(grad_u))
+        expected = g * iso + g_v * vol
+        scale = np.max(np.abs(expected))
+        assert np.diag(P) == pytest.approx(expected, rel=1e-10, abs=1e-12 * scale)
+
+
+def test_intact_compression_mixed_form_recovers_split_energy():
+    """Mixed form at its stationary p = K ln J^e equals g_d psi_iso + psi_vol (J^e < 1)."""
+    from ngcryo.constitutive import degraded_energy, neo_hooke_parts
+
+    A = np.array([[0.97, 0.01], [0.02, 0.98]])
+    grad_u, _ = matrix_cf(A - np.eye(2))
+    eps_T, d = 0.01, 0.5
+    Je = np.linalg.det(A) / (1 + eps_T) ** 3
+    dmg = DamageParameters(k_res=0.0, compression="intact")
+    mixed = value(degraded_energy(grad_u, eps_T, d, EL, dmg, pressure=EL.K * np.log(Je)))
+    iso, vol, _ = neo_hooke_parts(CoefficientFunction(tuple(A.ravel()), dims=(2, 2)), eps_T, EL)
+    assert mixed == pytest.approx((1 - d) ** 2 * value(iso) + value(vol), rel=1e-12)
+    assert value(vol) == pytest.approx(0.5 * EL.K * np.log(Je) ** 2, rel=1e-12)
+
+
+def test_compression_option_refused_with_name():
+    with pytest.raises(ValueError, match=r"DamageParameters.compression = 'crushed'"):
+        DamageParameters(compression="crushed")
+    from ngcryo.parameters import Material
+    with pytest.raises(ValueError, match="compression = 'intact'.*neo-hookean"):
+        Material(elastic=ElasticParameters(model="linear"),
+                 damage=DamageParameters(compression="intact"))

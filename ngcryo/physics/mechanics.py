@@ -18,8 +18,9 @@ from __future__ import annotations
 
 from ngsolve import H1, CoefficientFunction, Det, Id, VectorH1, log
 
-from ..constitutive import (degradation, elastic_energy, expansion_coefficient,
-                            transformation_strain)
+from ..constitutive import (degraded_energy, elastic_energy,
+                            expansion_coefficient, transformation_strain,
+                            volumetric_degradation)
 from .base import Context, Field, State
 
 __all__ = ["MechanicsField"]
@@ -78,8 +79,10 @@ class MechanicsField(Field):
 
     def stored_energy(self, state: State, ctx: Context, grad_u=None):
         """psi_el = g_d(d) psi_0, in the formulation's own (mixed or not) form."""
-        return degradation(state["d"], ctx.material.damage) * self.undegraded_energy(
-            state, ctx, grad_u, mixed=True)
+        grad_u = state.grad("u") if grad_u is None else grad_u
+        return degraded_energy(grad_u, self.eigenstrain(state, ctx), state["d"],
+                               ctx.material.elastic, ctx.material.damage,
+                               self._pressure(state))
 
     def phase_energy(self, state: State, ctx: Context):
         """The part of psi_el that depends on phi and T -- psi_el minus a function of
@@ -99,11 +102,14 @@ class MechanicsField(Field):
         el = ctx.material.elastic
         if el.model == "linear":
             return self.stored_energy(state, ctx)
-        g = degradation(state["d"], ctx.material.damage)
+        dmg = ctx.material.damage
         ln_lam = log(1.0 + self.eigenstrain(state, ctx))
+        ln_J = log(Det(Id(self.dim) + state.grad("u")))
+        # the volumetric factor (g_d, or 1 under compression, see DamageParameters) is
+        # piecewise constant in phi: its derivative multiplies a zero energy at its jump
+        g = volumetric_degradation(state["d"], ln_J - 3.0 * ln_lam, dmg)
         if self.formulation == "mixed":
             return -3.0 * g * state["p"] * ln_lam
-        ln_J = log(Det(Id(self.dim) + state.grad("u")))
         return 0.5 * g * el.K * (ln_J - 3.0 * ln_lam) ** 2
 
     def first_piola(self, state: State, ctx: Context):
@@ -112,12 +118,14 @@ class MechanicsField(Field):
         return self.stored_energy(state, ctx, grad_u).Diff(grad_u)
 
     def thermoelastic_entropy(self, state: State, ctx: Context):
-        """3 J^ph^(-1/3) K g_d(d) ln J^e alpha(phi) (entropy of paper §3.4)."""
+        """3 J^ph^(-1/3) K g_d(d) ln J^e alpha(phi) (entropy of paper §3.4; g_d the volumetric
+        factor, see DamageParameters.compression)."""
         el = ctx.material.elastic
         eps_T = self.eigenstrain(state, ctx)
         Je = Det(Id(self.dim) + state.grad("u")) / (1.0 + eps_T) ** 3
-        return (3.0 / (1.0 + eps_T) * el.K * degradation(state["d"], ctx.material.damage)
-                * log(Je) * expansion_coefficient(state["phi"], el))
+        g = volumetric_degradation(state["d"], log(Je), ctx.material.damage)
+        return (3.0 / (1.0 + eps_T) * el.K * g * log(Je)
+                * expansion_coefficient(state["phi"], el))
 
     # -- Field interface ---------------------------------------------------------------
     def energy(self, state: State, old: State, ctx: Context):
