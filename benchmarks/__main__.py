@@ -1,11 +1,19 @@
 """Work-precision benchmarks: error against an independent truth versus wall time.
 
     python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
+    python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
+                                           [--large-repeats 1]
+    python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
 the output folder and appends a table with machine, versions and command to
 ``benchmarks/RESULTS.md``. Run on an otherwise idle machine.
+
+``case1-scaling`` and ``case4-memory`` (``benchmarks/scaling.py``) measure cost against
+problem size instead of error: Case I wall time per block against the number of unknowns
+(fitted log-log exponents; sizes above 100 are run ``--large-repeats`` times), and the peak
+resident memory of Case IV at the paper's mesh size, each run in a fresh subprocess.
 """
 
 from __future__ import annotations
@@ -103,6 +111,25 @@ BENCHMARKS = {
 }
 
 
+def _case1_scaling(args, out: Path, cmd: str) -> int:
+    from .scaling import run_case1_scaling
+
+    sizes = [int(v) for v in args.sizes.split(",")]
+    run_case1_scaling(sizes, args.end_time, args.repeats, args.large_repeats, out, cmd)
+    return 0
+
+
+def _case4_memory(args, out: Path, cmd: str) -> int:
+    from .scaling import run_case4_memory
+
+    run_case4_memory(args.maxh_divisor, args.phase, out, cmd)
+    return 0
+
+
+#: cost-against-size benchmarks (benchmarks/scaling.py): their own runner and table
+SCALING = {"case1-scaling": _case1_scaling, "case4-memory": _case4_memory}
+
+
 def run(name: str, quick: bool, repeats: int, out: Path) -> list[dict]:
     configs, func, what = BENCHMARKS[name]
     rows = []
@@ -175,14 +202,26 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run")
-    r.add_argument("name", choices=sorted(BENCHMARKS))
+    r.add_argument("name", choices=sorted(BENCHMARKS) + sorted(SCALING))
     r.add_argument("--quick", action="store_true")
     r.add_argument("--repeats", type=int, default=3)
     r.add_argument("--out", default=str(HERE / "results"))
+    g = r.add_argument_group("case1-scaling / case4-memory")
+    g.add_argument("--sizes", default="50,100,200", help="case1-scaling: cells per side")
+    g.add_argument("--end-time", type=float, default=0.3, help="case1-scaling: simulated s")
+    g.add_argument("--large-repeats", type=int, default=1,
+                   help="case1-scaling: runs of the sizes above 100")
+    g.add_argument("--maxh-divisor", type=float, default=585.0,
+                   help="case4-memory: maxh = L_R / this (585: ~317k triangles)")
+    g.add_argument("--phase", choices=("step", "factorize", "mesh"), default="step",
+                   help="case4-memory: last phase measured")
     args = p.parse_args(argv)
-    if args.repeats < 1:
+    if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)
         return 2
+    if args.name in SCALING:
+        cmd = "python -m benchmarks " + " ".join(argv if argv is not None else sys.argv[1:])
+        return SCALING[args.name](args, Path(args.out), cmd)
     run(args.name, args.quick, args.repeats, Path(args.out))
     return 0
 

@@ -1,0 +1,427 @@
+"""Cost against problem size: Case I wall time vs unknowns, Case IV peak memory.
+
+    python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
+    python -m benchmarks run case4-memory [--maxh-divisor 585]
+
+Every run is made in a fresh subprocess (``python -m benchmarks.scaling worker ...``), so
+that the peak resident memory (``ru_maxrss``) belongs to that run alone and no cache of an
+earlier run helps a later one. Nothing of the package is changed: the per-block times come
+from wrapping ``Block.solve`` (wall per block), the tangent assembly (a proxy of the
+BilinearForm handed to ``newton._factorize``: ``AssembleLinearization``) and
+``newton._factorize`` itself (assembly + numeric factorization) in the worker process only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+# ---------------------------------------------------------------------------------------
+# instrumentation (worker process only)
+class _Timers:
+    def __init__(self):
+        self.current: list[str] = []
+        self.blocks: dict[str, dict] = {}
+
+    def entry(self, name):
+        return self.blocks.setdefault(name, {"solve_s": 0.0, "solve_calls": 0,
+                                             "linearize_s": 0.0, "factorize_s": 0.0,
+                                             "factorizations": 0, "iterations": 0})
+
+
+class _TimedForm:
+    """Forwards everything to the BilinearForm; times AssembleLinearization."""
+
+    def __init__(self, form, entry):
+        object.__setattr__(self, "_form", form)
+        object.__setattr__(self, "_entry", entry)
+
+    def AssembleLinearization(self, *args, **kw):  # noqa: N802 (NGSolve's name)
+        t0 = time.perf_counter()
+        out = self._form.AssembleLinearization(*args, **kw)
+        self._entry["linearize_s"] += time.perf_counter() - t0
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self._form, name)
+
+
+def _instrument() -> _Timers:
+    from ngcryo.solvers import block as block_mod
+    from ngcryo.solvers import newton as newton_mod
+
+    timers = _Timers()
+    orig_solve = block_mod.Block.solve
+    orig_factorize = newton_mod._factorize
+
+    def solve(self, *args, **kw):
+        e = timers.entry(self.name)
+        timers.current.append(self.name)
+        t0 = time.perf_counter()
+        try:
+            report = orig_solve(self, *args, **kw)
+        finally:
+            e["solve_s"] += time.perf_counter() - t0
+            e["solve_calls"] += 1
+            timers.current.pop()
+        e["iterations"] += report.iterations
+        return report
+
+    def factorize(a, *args, **kw):
+        e = timers.entry(timers.current[-1] if timers.current else "?")
+        t0 = time.perf_counter()
+        inv = orig_factorize(_TimedForm(a, e), *args, **kw)
+        e["factorize_s"] += time.perf_counter() - t0  # includes the linearization
+        e["factorizations"] += 1
+        return inv
+
+    block_mod.Block.solve = solve
+    newton_mod._factorize = factorize
+    return timers
+
+
+def _rss_gb() -> float:
+    """Peak resident set size of this process so far [GB] (Linux: ru_maxrss in kB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 ** 2
+
+
+def _block_dofs(sim) -> dict:
+    return {b.name: {"ndof": b.fes.ndof, "free": b.freedofs.NumSet()} for b in sim.blocks}
+
+
+def worker_case1(n: int, end_time: float) -> dict:
+    timers = _instrument()
+    from ngcryo.cases import case1
+    from ngcryo.simulation import Simulation
+
+    t0 = time.perf_counter()
+    case = case1(n=n, end_time=end_time)
+    sim = Simulation(case.scene)
+    build = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    steps = substeps = retries = substep_retries = passes = 0
+    for info in sim.steps():
+        steps += 1
+        retries += info.retries
+        substeps += info.report.substeps
+        substep_retries += info.report.substep_retries
+        passes += info.report.passes
+    run = time.perf_counter() - t1
+    d = sim.store.gf["d"].vec.FV().NumPy()
+    return {"n": n, "end_time": end_time, "build_s": build, "run_s": run,
+            "steps": steps, "step_retries": retries, "substeps": substeps,
+            "substep_retries": substep_retries, "staggered_passes": passes,
+            "threaded": bool(sim._threaded), "d_max": float(d.max()),
+            "dofs": _block_dofs(sim), "blocks": timers.blocks, "peak_rss_gb": _rss_gb()}
+
+
+def worker_case4(divisor: float, phase: str) -> dict:
+    """Mesh, build and first step of Case IV at maxh = L_R / divisor; peak RSS after each.
+
+    ``phase``: ``step`` takes ``next(sim.steps())``; ``factorize`` only assembles and
+    factorizes the mechanics tangent once at the initial state (for when a step is too long).
+    """
+    timers = _instrument()
+    from ngcryo.cases import L_R, case4
+    from ngcryo.geometry import kidney_mesh
+    from ngcryo.simulation import Simulation
+
+    out = {"divisor": divisor, "maxh": L_R / divisor, "phase": phase, "rss_start_gb": _rss_gb()}
+    t0 = time.perf_counter()
+    mesh = kidney_mesh(L_R, maxh=L_R / divisor)
+    out.update(mesh_s=time.perf_counter() - t0, ne=mesh.ne, nv=mesh.nv, rss_mesh_gb=_rss_gb())
+    del mesh
+    if phase == "mesh":
+        return out
+    t0 = time.perf_counter()
+    case = case4(maxh=L_R / divisor)  # meshes again (the case owns its mesh)
+    out.update(case_s=time.perf_counter() - t0, rss_case_gb=_rss_gb())
+    t0 = time.perf_counter()
+    sim = Simulation(case.scene)
+    sim.initialise()
+    out.update(build_s=time.perf_counter() - t0, rss_build_gb=_rss_gb(), dofs=_block_dofs(sim),
+               threaded=bool(sim._threaded))
+    t0 = time.perf_counter()
+    if phase == "step":
+        info = next(sim.steps())
+        out.update(step_dt=info.dt, step_retries=info.retries, substeps=info.report.substeps,
+                   newton_iterations=info.report.newton_iterations,
+                   factorizations=info.report.factorizations, passes=info.report.passes)
+    else:
+        from ngsolve import TaskManager
+
+        mech = next(b for b in sim.blocks if "u" in b.symbols)
+        with TaskManager():
+            t1 = time.perf_counter()
+            mech.a.AssembleLinearization(mech.gf.vec)
+            out["linearize_s"] = time.perf_counter() - t1
+            t1 = time.perf_counter()
+            inv = mech.a.mat.Inverse(mech.freedofs, inverse=mech.inverse)
+            out["factorize_s"] = time.perf_counter() - t1
+        del inv
+    out.update(step_s=time.perf_counter() - t0, rss_step_gb=_rss_gb(), blocks=timers.blocks)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# driver (the benchmark process)
+def _spawn(args: list[str], timeout: float | None = None) -> dict:
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "benchmarks.scaling", "worker", *args],
+                       cwd=HERE.parent, capture_output=True, text=True, timeout=timeout)
+    if p.returncode != 0:
+        raise RuntimeError(f"worker {args} failed:\n{p.stderr[-4000:]}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["process_s"] = time.perf_counter() - t0
+    return out
+
+
+def fit_exponent(x, y) -> float:
+    """Least-squares slope of log y against log x."""
+    lx = [math.log(v) for v in x]
+    ly = [math.log(v) for v in y]
+    mx, my = sum(lx) / len(lx), sum(ly) / len(ly)
+    sxx = sum((a - mx) ** 2 for a in lx)
+    return sum((a - mx) * (b - my) for a, b in zip(lx, ly)) / sxx
+
+
+_TP, _MECH, _DAM = "thermal+freezing", "mechanics", "damage"
+
+
+def _row(runs: list[dict]) -> dict:
+    """Median over repeats of one size (counts are deterministic: taken from the first)."""
+    med = statistics.median
+    r0 = runs[0]
+    row = {"n": r0["n"], "repeats": len(runs), "wall_median_s": med(r["run_s"] for r in runs),
+           "wall_min_s": min(r["run_s"] for r in runs),
+           "wall_max_s": max(r["run_s"] for r in runs),
+           "build_s": med(r["build_s"] for r in runs), "steps": r0["steps"],
+           "step_retries": r0["step_retries"], "substeps": r0["substeps"],
+           "substep_retries": r0["substep_retries"], "passes": r0["staggered_passes"],
+           "threaded": r0["threaded"], "d_max": r0["d_max"],
+           "peak_rss_gb": max(r["peak_rss_gb"] for r in runs)}
+    row["dofs_total"] = sum(v["ndof"] for v in r0["dofs"].values())
+    blocks_wall = 0.0
+    for key, tag in ((_TP, "tp"), (_MECH, "mech"), (_DAM, "dam")):
+        b0 = r0["blocks"].get(key, {})
+        row[f"{tag}_dofs"] = r0["dofs"][key]["ndof"]
+        row[f"{tag}_iterations"] = b0.get("iterations", 0)
+        row[f"{tag}_factorizations"] = b0.get("factorizations", 0)
+        row[f"{tag}_solve_calls"] = b0.get("solve_calls", 0)
+        for q in ("solve_s", "linearize_s", "factorize_s"):
+            row[f"{tag}_{q}"] = med(r["blocks"].get(key, {}).get(q, 0.0) for r in runs)
+        blocks_wall += row[f"{tag}_solve_s"]
+        row[f"{tag}_factorize_only_s"] = row[f"{tag}_factorize_s"] - row[f"{tag}_linearize_s"]
+    row["other_s"] = row["wall_median_s"] - blocks_wall
+    # unit costs: per (T, phi) substep (all substep solves incl. failed ones), per mechanics
+    # Newton iteration, per mechanics factorization (assembly + factorization)
+    row["per_substep_s"] = row["tp_solve_s"] / max(row["tp_solve_calls"], 1)
+    row["per_mech_iteration_s"] = row["mech_solve_s"] / max(row["mech_iterations"], 1)
+    row["per_mech_factorization_s"] = row["mech_factorize_s"] / max(row["mech_factorizations"], 1)
+    row["per_step_s"] = row["wall_median_s"] / max(row["steps"], 1)
+    return row
+
+
+def run_case1_scaling(sizes, end_time, repeats, large_repeats, out: Path, cmd: str) -> list:
+    rows = []
+    for n in sizes:
+        reps = repeats if n <= 100 else large_repeats
+        runs = []
+        for k in range(reps):
+            r = _spawn(["case1", str(n), repr(end_time)])
+            runs.append(r)
+            print(f"case1-scaling n={n} run {k + 1}/{reps}: {r['run_s']:.1f} s, "
+                  f"{r['steps']} steps, {r['substeps']} substeps, "
+                  f"blocks {json.dumps({k2: round(v['solve_s'], 2) for k2, v in r['blocks'].items()})}",
+                  flush=True)
+        rows.append(_row(runs))
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "case1-scaling-raw.json", "w") as fh:  # every run, for re-analysis
+            json.dump({"rows": rows}, fh, indent=1)
+    fits = _fits(rows)
+    _write_csv(out / "case1-scaling.csv", rows)
+    _plot_scaling(out / "case1-scaling.png", rows, fits, end_time)
+    _append_case1(rows, fits, end_time, cmd)
+    return rows
+
+
+def _fits(rows) -> dict:
+    if len(rows) < 2:
+        return {}
+    x = [r["dofs_total"] for r in rows]
+    fits = {"wall vs total dofs": fit_exponent(x, [r["wall_median_s"] for r in rows]),
+            "wall per step vs total dofs": fit_exponent(x, [r["per_step_s"] for r in rows])}
+    for tag, label in (("tp", "(T, phi)"), ("mech", "mechanics"), ("dam", "damage")):
+        xb = [r[f"{tag}_dofs"] for r in rows]
+        fits[f"{label} block wall vs its dofs"] = fit_exponent(
+            xb, [max(r[f"{tag}_solve_s"], 1e-9) for r in rows])
+    xb = [r["tp_dofs"] for r in rows]
+    fits["(T, phi) per substep vs its dofs"] = fit_exponent(xb, [r["per_substep_s"]
+                                                                 for r in rows])
+    xb = [r["mech_dofs"] for r in rows]
+    fits["mechanics per Newton iteration vs its dofs"] = fit_exponent(
+        xb, [r["per_mech_iteration_s"] for r in rows])
+    fits["mechanics per factorization (assembly + factorization) vs its dofs"] = fit_exponent(
+        xb, [r["per_mech_factorization_s"] for r in rows])
+    fits["mechanics numeric factorization alone vs its dofs"] = fit_exponent(
+        xb, [max(r["mech_factorize_only_s"], 1e-9) / max(r["mech_factorizations"], 1)
+             for r in rows])
+    return fits
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    keys = list(rows[0])
+    with open(path, "w") as fh:
+        fh.write(",".join(keys) + "\n")
+        for r in rows:
+            fh.write(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k])
+                              for k in keys) + "\n")
+
+
+def _plot_scaling(path: Path, rows, fits, end_time) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    x = [r["dofs_total"] for r in rows]
+    series = [("total wall", [r["wall_median_s"] for r in rows], "wall vs total dofs"),
+              ("(T, phi) block", [r["tp_solve_s"] for r in rows], None),
+              ("mechanics block", [r["mech_solve_s"] for r in rows], None),
+              ("damage block", [r["dam_solve_s"] for r in rows], None)]
+    for label, y, fit in series:
+        ax.loglog(x, y, "o-", label=label + (f" (slope {fits[fit]:.2f})" if fit else ""))
+    x0, y0 = x[0], rows[0]["wall_median_s"]
+    ax.loglog([x0, x[-1]], [y0, y0 * (x[-1] / x0)], "k:", label="slope 1")
+    ax.loglog([x0, x[-1]], [y0, y0 * (x[-1] / x0) ** 1.2], "k--", label="slope 1.2 (target)")
+    for r in rows:
+        ax.annotate(f"{r['n']}$^2$", (r["dofs_total"], r["wall_median_s"]), fontsize=8)
+    ax.set_xlabel("total unknowns (all blocks); blocks at the same x")
+    ax.set_ylabel("wall time [s]")
+    ax.set_title(f"Case I to t = {end_time:g} s: cost vs unknowns", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _machine() -> str:
+    import ngsolve
+
+    return (f"{platform.machine()}, {os.cpu_count()} cores, "
+            f"{os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES') / 1024 ** 3:.0f} GB "
+            f"RAM, Python {platform.python_version()}, NGSolve {ngsolve.__version__}")
+
+
+def _append(lines: list[str]) -> None:
+    with open(HERE / "RESULTS.md", "a") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def _append_case1(rows, fits, end_time, cmd) -> None:
+    reps = ", ".join(f"{r['n']}$^2$: {r['repeats']}" for r in rows)
+    lines = [f"\n## case1-scaling ({date.today().isoformat()})\n",
+             f"Case I (`case1(n=N, end_time={end_time:g})`, the case defaults: multirate "
+             f"(T, phi) substeps <= 0.02 s, damage-controlled mechanics/damage steps <= "
+             f"0.25 s) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` (building "
+             f"the spaces and forms excluded, column build), each run in a fresh process; "
+             f"per-block walls by wrapping `Block.solve`, tangent assembly and factorization "
+             f"by wrapping `newton._factorize` in the benchmark process.\n",
+             f"Command: `{cmd}`; machine: {_machine()}; medians of runs per size ({reps}).\n",
+             "| N | dofs total | (T,phi) / mech / damage dofs | wall median [s] (min-max) "
+             "| build [s] | steps (retries) | substeps (failed) | (T,phi) wall, per substep [s] "
+             "| mech wall [s], its, facts | mech lin + fact per fact [s] | damage wall [s], its "
+             "| other [s] | per step [s] | peak RSS [GB] | threaded |",
+             "| --- " * 15 + "|"]
+    for r in rows:
+        nf = max(r["mech_factorizations"], 1)
+        lines.append(
+            f"| {r['n']} | {r['dofs_total']:,} | {r['tp_dofs']:,} / {r['mech_dofs']:,} / "
+            f"{r['dam_dofs']:,} | {r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-"
+            f"{r['wall_max_s']:.1f}) | {r['build_s']:.1f} | {r['steps']} "
+            f"({r['step_retries']}) | {r['substeps']} ({r['substep_retries']}) | "
+            f"{r['tp_solve_s']:.1f}, {r['per_substep_s']:.3f} | {r['mech_solve_s']:.1f}, "
+            f"{r['mech_iterations']}, {r['mech_factorizations']} | "
+            f"{r['mech_linearize_s'] / nf:.2f} + {r['mech_factorize_only_s'] / nf:.2f} | "
+            f"{r['dam_solve_s']:.1f}, {r['dam_iterations']} | {r['other_s']:.1f} | "
+            f"{r['per_step_s']:.2f} | {r['peak_rss_gb']:.2f} | {r['threaded']} |")
+    if fits:
+        lines += ["", "Fitted exponents (log-log least squares over the sizes above):", "",
+                  "| quantity | exponent |", "| --- | --- |"]
+        lines += [f"| {k} | {v:.2f} |" for k, v in fits.items()]
+    _append(lines)
+
+
+def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str) -> dict:
+    r = _spawn(["case4", repr(divisor), phase])
+    print(json.dumps(r, indent=1), flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "case4-memory.json", "w") as fh:
+        json.dump(r, fh, indent=1)
+    if phase != "mesh":
+        _append_case4(r, cmd)
+    return r
+
+
+def _append_case4(r, cmd) -> None:
+    dofs = ", ".join(f"{k} {v['ndof']:,}" for k, v in r["dofs"].items())
+    lines = [f"\n## case4-memory ({date.today().isoformat()})\n",
+             f"Case IV (`case4(maxh=L_R/{r['divisor']:g})`) at the paper's mesh size, in one "
+             f"fresh process: peak resident memory (`ru_maxrss`) after each phase "
+             f"(cumulative peaks) and the wall of each phase.\n",
+             f"Command: `{cmd}`; machine: {_machine()}; one run.\n",
+             f"Mesh: {r['ne']:,} triangles, {r['nv']:,} vertices (paper: 316,782 triangles); "
+             f"dofs per block: {dofs}; threaded: {r['threaded']}.\n",
+             "| phase | wall [s] | peak RSS after [GB] |", "| --- | --- | --- |",
+             f"| interpreter + imports | - | {r['rss_start_gb']:.2f} |",
+             f"| meshing (kidney_mesh) | {r['mesh_s']:.1f} | {r['rss_mesh_gb']:.2f} |",
+             f"| case4(): mesh again + initial phi distance field | {r['case_s']:.1f} | "
+             f"{r['rss_case_gb']:.2f} |",
+             f"| Simulation(): spaces, forms, initial data | {r['build_s']:.1f} | "
+             f"{r['rss_build_gb']:.2f} |"]
+    if r["phase"] == "step":
+        lines.append(f"| first time step (dt = {r['step_dt']:.4g} s, {r['substeps']} "
+                     f"substeps, Newton its {r['newton_iterations']}, "
+                     f"{r['factorizations']} factorizations, {r['passes']} passes, "
+                     f"{r['step_retries']} retries) | {r['step_s']:.1f} | "
+                     f"{r['rss_step_gb']:.2f} |")
+    else:
+        lines.append(f"| one mechanics assembly ({r['linearize_s']:.1f} s) + sparsecholesky "
+                     f"factorization ({r['factorize_s']:.1f} s) | {r['step_s']:.1f} | "
+                     f"{r['rss_step_gb']:.2f} |")
+    blocks = r.get("blocks") or {}
+    if blocks:
+        lines += ["", "Per block in the first step: " + "; ".join(
+            f"{k}: wall {v['solve_s']:.1f} s, {v['iterations']} its, {v['factorizations']} "
+            f"factorizations ({v['factorize_s']:.1f} s incl. {v['linearize_s']:.1f} s "
+            f"assembly)" for k, v in blocks.items()) + "."]
+    _append(lines)
+
+
+def main(argv) -> int:
+    if argv[:1] != ["worker"]:
+        print("usage: python -m benchmarks run case1-scaling|case4-memory", file=sys.stderr)
+        return 2
+    kind = argv[1]
+    if kind == "case1":
+        out = worker_case1(int(argv[2]), float(argv[3]))
+    else:
+        out = worker_case4(float(argv[2]), argv[3])
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
