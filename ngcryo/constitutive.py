@@ -107,25 +107,37 @@ def neo_hooke_parts(F, eps_T, elastic: ElasticParameters, pressure=None):
     return isochoric, pressure * ln_Je - pressure**2 / (2.0 * elastic.K), ln_Je
 
 
-def volumetric_degradation(d, ln_Je, damage: DamageParameters):
-    """Factor of the volumetric energy: g_d(d), or 1 under compression (ln J^e < 0) when
-    ``damage.compression == "intact"`` (see DamageParameters)."""
+def volumetric_degradation(d, volumetric_measure, damage: DamageParameters):
+    """Factor of the volumetric energy: g_d(d), or -- with ``damage.compression ==
+    "intact"`` -- 1 where ``volumetric_measure`` (ln J^e, or the pressure p of the mixed
+    form, which has its sign at the solution) is negative: compressed volume keeps its
+    stiffness (see DamageParameters)."""
     g = degradation(d, damage)
     if damage.compression == "degraded":
         return g
-    return IfPos(ln_Je, g, 1.0)
+    return IfPos(volumetric_measure, g, 1.0)
 
 
 def degraded_energy(grad_u, eps_T, d, elastic: ElasticParameters, damage: DamageParameters,
                     pressure=None):
-    """psi_el: the energy with damage, g_d psi_0 (paper §3.1) or, with
-    ``damage.compression == "intact"``, g_d psi_iso + g_v psi_vol (volumetric_degradation)."""
+    """psi_el: the energy with damage, g_d psi_0 (paper §3.1), or for
+    ``damage.compression == "intact"`` g_d psi_iso + g_v K/2 (ln J^e)^2 with the factor g_v
+    of :func:`volumetric_degradation`.
+
+    The mixed form of the intact case is p ln J^e - p^2 / (2 g_v(p) K): stationary at
+    p = g_v K ln J^e (p is the degraded pressure here), where it equals g_v K/2 (ln J^e)^2,
+    and C^1 in (u, p) -- the switch on the sign of p multiplies p^2 -- whereas switching
+    g_v (p ln J^e - p^2/(2K)) on ln J^e would make the energy jump where p != 0.
+    """
     g = degradation(d, damage)
     if damage.compression == "degraded" or elastic.model == "linear":
         return g * elastic_energy(grad_u, eps_T, elastic, pressure)
     F = Id(grad_u.dims[0]) + grad_u
-    isochoric, volumetric, ln_Je = neo_hooke_parts(F, eps_T, elastic, pressure)
-    return g * isochoric + volumetric_degradation(d, ln_Je, damage) * volumetric
+    isochoric, volumetric, ln_Je = neo_hooke_parts(F, eps_T, elastic)
+    if pressure is None:
+        return g * isochoric + volumetric_degradation(d, ln_Je, damage) * volumetric
+    g_v = volumetric_degradation(d, pressure, damage)
+    return g * isochoric + pressure * ln_Je - pressure**2 / (2.0 * elastic.K * g_v)
 
 
 def neo_hooke_energy(F, eps_T, elastic: ElasticParameters, pressure=None):

@@ -14,6 +14,7 @@ from ngcryo import Simulation
 from ngcryo.case_runner import make_case
 from ngcryo.cases import L_R
 from ngcryo.output import summary
+from ngcryo.parameters import representative_cases
 
 BOUND_TOL = 1e-6  #: phi, d may leave [0, 1] by round-off only
 
@@ -129,16 +130,28 @@ def test_case3_front_passes_probe_while_freezing(case3_full):
     assert phi[-1] > phi[np.argmin(np.abs(t - period / 2))]
 
 
-def test_case4_damage_earlier_and_higher():
-    """Case IV, §5.4: with the whole kidney boundary fixed, damage develops earlier and
-    higher than in Case II: at t = 0.3 s its max d exceeds Case II's by > 1.5x (measured
-    2.0x here, at L_R/30, and at the default mesh L_R/40 at t = 0.34 s).
+def test_case4_damage_earlier_higher_and_everywhere(case2_full):
+    """Case IV, §5.4: with the whole kidney boundary fixed, damage develops earlier, higher
+    than in Case II, and "early on in the entire sample". Run to the paper's middle instant
+    tau = 0.00356 (0.61 s) at maxh L_R/30:
 
-    Not asserted (docs/cases.md): where d localizes -- the paper's "near the curved region"
-    -- since the run stops with a Newton diagnostic at t ~ 0.3-0.5 s of the paper's 1.22 s
-    (d ~ 0.3-0.5 in the compressed ends), before the pattern settles: the vertex of max d
-    is at (-0.34, 0.24) L_R here at 0.3 s and at (0.47, 0.12) L_R at L_R/40, 0.34 s."""
-    t = 0.3
-    kidney = Run("case4", L_R / 30, end_time=t)
-    square = Run("case2", 12, end_time=t)
-    assert kidney.records[-1]["d_max"] > 1.5 * square.records[-1]["d_max"]
+    * max d exceeds Case II's at the same time by > 1.5x (measured 2.6x: 0.361 vs 0.139);
+    * the whole sample is damaged: min d > 0.5 max d (0.9 measured at 0.61 s; at the end,
+      1.22 s on the default mesh: d in [0.475, 0.519]), the confined water included -- its
+      hydrostatic compression drives damage as much as the ice's;
+    * every staggered loop converged (the compaction bands of the paper's fully degraded
+      model do not form with ``compression="intact"``, docs/modelling-choices.md).
+
+    Not asserted: the paper's "severe localization near the curved region" -- d's maximum
+    sits at the hilum shoulders and at the ends alike (within 0.1 %) on these meshes."""
+    t_mid = 0.00356 * representative_cases().thermal.reference_time(L_R)  # 0.61 s
+    kidney = Run("case4", L_R / 30, end_time=t_mid)
+    t_end = kidney.records[-1]["t"]
+    t2, d2 = case2_full.series("d_max")
+    d_case2 = float(np.interp(t_end, t2, d2))
+    end = kidney.records[-1]
+    print("Case IV d_max", end["d_max"], "Case II", d_case2, "at", t_end)
+    assert end["d_max"] > 1.5 * d_case2
+    d = kidney.sim.store.gf["d"].vec.FV().NumPy()
+    assert d.min() > 0.5 * d.max()
+    assert end["unconverged_steps"] == 0

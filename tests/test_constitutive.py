@@ -236,19 +236,31 @@ def test_intact_compression_degrades_only_isochoric_and_tensile_volume(l1, l2, d
         assert np.diag(P) == pytest.approx(expected, rel=1e-10, abs=1e-12 * scale)
 
 
-def test_intact_compression_mixed_form_recovers_split_energy():
-    """Mixed form at its stationary p = K ln J^e equals g_d psi_iso + psi_vol (J^e < 1)."""
+@pytest.mark.parametrize("A", [[[0.97, 0.01], [0.02, 0.98]], [[1.03, 0.01], [0.02, 1.04]]])
+def test_intact_compression_mixed_form_recovers_split_energy(A):
+    """Mixed intact form: stationary in p at p = g_v K ln J^e, where it equals
+    g_d psi_iso + g_v K/2 (ln J^e)^2 (g_v = 1 compressed, g_d stretched), and C^1 in p at
+    p = 0 (one-sided derivatives agree)."""
     from ngcryo.constitutive import degraded_energy, neo_hooke_parts
 
-    A = np.array([[0.97, 0.01], [0.02, 0.98]])
+    A = np.array(A)
     grad_u, _ = matrix_cf(A - np.eye(2))
     eps_T, d = 0.01, 0.5
+    g = (1 - d) ** 2
     Je = np.linalg.det(A) / (1 + eps_T) ** 3
+    g_v = 1.0 if Je < 1 else g
     dmg = DamageParameters(k_res=0.0, compression="intact")
-    mixed = value(degraded_energy(grad_u, eps_T, d, EL, dmg, pressure=EL.K * np.log(Je)))
+    p = Parameter(g_v * EL.K * np.log(Je))
+    mixed = degraded_energy(grad_u, eps_T, d, EL, dmg, pressure=p)
     iso, vol, _ = neo_hooke_parts(CoefficientFunction(tuple(A.ravel()), dims=(2, 2)), eps_T, EL)
-    assert mixed == pytest.approx((1 - d) ** 2 * value(iso) + value(vol), rel=1e-12)
-    assert value(vol) == pytest.approx(0.5 * EL.K * np.log(Je) ** 2, rel=1e-12)
+    expected = g * value(iso) + g_v * value(vol)
+    assert value(mixed) == pytest.approx(expected, rel=1e-12)
+    assert abs(value(mixed.Diff(p))) < 1e-12 * abs(np.log(Je))
+    slopes = []
+    for p0 in (-1e-6, 1e-6):
+        p.Set(p0)
+        slopes.append(value(mixed.Diff(p)))
+    assert slopes[0] == pytest.approx(slopes[1], rel=1e-6)
 
 
 def test_compression_option_refused_with_name():

@@ -118,13 +118,18 @@ ROWS = [
               "the vertices; P22, psi_el NaN)"),
     Row("fixed-eps0=0.09-n6", "as above on 6 x 6 cells", {"eps0": 0.09}, fixed=True, size=6,
         expect=_expect_fixed,
-        xfail="completes (10 steps, d = 1 on 49 % of the vertices from step 1 on, the linear "
-              "solver does not fail) but the accepted mechanics state is inverted: "
-              "det F = -0.51 at the inner corners of the damaged boundary ring (vertices "
-              "(1.67, 1.67) mm ...; -0.24 at order-4 quadrature points): the history H is "
-              "NaN there from step 1 (and damage is then never re-solved: NaN growth), P22 "
-              "and psi_el are NaN, summary.json has P*_abs_max = psi_el_max = H_max = null "
-              "(the VTK files carry NaN); no check rejects det F <= 0 or a non-finite H"),
+        xfail="stops at step 1: 8 of its 11 retries are refused as inverted (det F <= 0 at "
+              "4 of 900 integration points: the damaged boundary ring is crushed, see "
+              "docs/modelling-choices.md 'Case IV'), the other 3 reach the Newton iteration "
+              "limit; before the det F / H checks this run completed with an inverted "
+              "state and NaN H"),
+    Row("fixed-eps0=0.09-intact", "as fixed-eps0=0.09 with DamageParameters.compression = "
+        "'intact' (Case IV's choice: compressed volume keeps its stiffness)",
+        {"eps0": 0.09, "compression": "intact"}, fixed=True, expect=_expect_fixed,
+        xfail="also stops at step 1 (mechanics Newton line search at every dt down to "
+              "dt/1024, 11 retries): keeping the compressed volume stiff does not make "
+              "eps0 = 0.09 under full confinement solvable on this mesh, unlike Case IV's "
+              "eps0 = 0.03"),
     Row("coarse-n4", "4 x 4 cells: h = 2.5 mm > interface width sqrt(beta/f0) = 1.7 mm "
         "(initial layer 0.2 mm)", size=4),
     Row(THAW, "thaw: boundary ramp 273 K -> 1.2 T_m = 327.6 K on the partly frozen start",

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from ngsolve import H1, CoefficientFunction, Det, Id, VectorH1, log
 
-from ..constitutive import (degraded_energy, elastic_energy,
+from ..constitutive import (degradation, degraded_energy, elastic_energy,
                             expansion_coefficient, transformation_strain,
                             volumetric_degradation)
 from .base import Context, Field, State
@@ -93,7 +93,8 @@ class MechanicsField(Field):
         carries phi and T (2D plane strain and 3D alike, see ``_embedded_invariants``):
 
         * mixed neo-Hooke:  g_d p ln J^e  ->  -3 g_d p ln lambda  (paper eq. phi_evol's
-          pbar dJ^ph/dphi term, exactly);
+          pbar dJ^ph/dphi term, exactly); with ``compression="intact"`` p is the degraded
+          pressure and the term is -3 p ln lambda;
         * displacement neo-Hooke:  g_d K/2 (ln J - 3 ln lambda)^2;
         * linear model: the full energy.
 
@@ -104,13 +105,14 @@ class MechanicsField(Field):
             return self.stored_energy(state, ctx)
         dmg = ctx.material.damage
         ln_lam = log(1.0 + self.eigenstrain(state, ctx))
-        ln_J = log(Det(Id(self.dim) + state.grad("u")))
-        # the volumetric factor (g_d, or 1 under compression, see DamageParameters) is
-        # piecewise constant in phi: its derivative multiplies a zero energy at its jump
-        g = volumetric_degradation(state["d"], ln_J - 3.0 * ln_lam, dmg)
         if self.formulation == "mixed":
+            # compression="intact": p is the degraded pressure itself (degraded_energy)
+            g = degradation(state["d"], dmg) if dmg.compression == "degraded" else 1.0
             return -3.0 * g * state["p"] * ln_lam
-        return 0.5 * g * el.K * (ln_J - 3.0 * ln_lam) ** 2
+        ln_Je = log(Det(Id(self.dim) + state.grad("u"))) - 3.0 * ln_lam
+        # the volumetric factor (g_d, or 1 under compression) is piecewise constant in phi:
+        # its derivative multiplies a zero energy at its jump
+        return 0.5 * volumetric_degradation(state["d"], ln_Je, dmg) * el.K * ln_Je**2
 
     def first_piola(self, state: State, ctx: Context):
         """First Piola--Kirchhoff stress P = d psi_el / dF (by NGSolve's differentiation)."""
