@@ -2,8 +2,9 @@
 
     python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
     python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
-                                           [--large-repeats 1]
+                                           [--large-repeats 1] [--fixed-dt S]
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
+                                          [--timeout 1200]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
@@ -115,14 +116,15 @@ def _case1_scaling(args, out: Path, cmd: str) -> int:
     from .scaling import run_case1_scaling
 
     sizes = [int(v) for v in args.sizes.split(",")]
-    run_case1_scaling(sizes, args.end_time, args.repeats, args.large_repeats, out, cmd)
+    run_case1_scaling(sizes, args.end_time, args.repeats, args.large_repeats, out, cmd,
+                      args.fixed_dt)
     return 0
 
 
 def _case4_memory(args, out: Path, cmd: str) -> int:
     from .scaling import run_case4_memory
 
-    run_case4_memory(args.maxh_divisor, args.phase, out, cmd)
+    run_case4_memory(args.maxh_divisor, args.phase, out, cmd, args.timeout)
     return 0
 
 
@@ -209,12 +211,17 @@ def main(argv=None) -> int:
     g = r.add_argument_group("case1-scaling / case4-memory")
     g.add_argument("--sizes", default="50,100,200", help="case1-scaling: cells per side")
     g.add_argument("--end-time", type=float, default=0.3, help="case1-scaling: simulated s")
+    g.add_argument("--fixed-dt", type=float, default=0.0,
+                   help="case1-scaling: fixed steps and substeps of this size [s] instead "
+                        "of the case's step control (same work at every N)")
     g.add_argument("--large-repeats", type=int, default=1,
                    help="case1-scaling: runs of the sizes above 100")
     g.add_argument("--maxh-divisor", type=float, default=585.0,
                    help="case4-memory: maxh = L_R / this (585: ~317k triangles)")
     g.add_argument("--phase", choices=("step", "factorize", "mesh"), default="step",
                    help="case4-memory: last phase measured")
+    g.add_argument("--timeout", type=float, default=1200.0,
+                   help="case4-memory: longest first step [s]; then factorize only")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)

@@ -48,7 +48,7 @@ class _TimedForm:
         object.__setattr__(self, "_form", form)
         object.__setattr__(self, "_entry", entry)
 
-    def AssembleLinearization(self, *args, **kw):  # noqa: N802 (NGSolve's name)
+    def AssembleLinearization(self, *args, **kw):
         t0 = time.perf_counter()
         out = self._form.AssembleLinearization(*args, **kw)
         self._entry["linearize_s"] += time.perf_counter() - t0
@@ -101,14 +101,24 @@ def _block_dofs(sim) -> dict:
     return {b.name: {"ndof": b.fes.ndof, "free": b.freedofs.NumSet()} for b in sim.blocks}
 
 
-def worker_case1(n: int, end_time: float) -> dict:
+def worker_case1(n: int, end_time: float, fixed_dt: float = 0.0) -> dict:
+    """Case I to ``end_time`` with the case defaults, or (``fixed_dt`` > 0) with fixed
+    mechanics/damage steps and (T, phi) substeps of ``fixed_dt`` (no damage-increment
+    control: the same number of steps at every N, cut back only on failure)."""
     timers = _instrument()
+    import dataclasses
+
     from ngcryo.cases import case1
+    from ngcryo.scene import TimeStepOptions
     from ngcryo.simulation import Simulation
 
     t0 = time.perf_counter()
-    case = case1(n=n, end_time=end_time)
-    sim = Simulation(case.scene)
+    if fixed_dt > 0:
+        scene = dataclasses.replace(case1(n=n, dt=fixed_dt, end_time=end_time).scene,
+                                    time_step=TimeStepOptions())
+    else:
+        scene = case1(n=n, end_time=end_time).scene
+    sim = Simulation(scene)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
     steps = substeps = retries = substep_retries = passes = 0
@@ -120,7 +130,7 @@ def worker_case1(n: int, end_time: float) -> dict:
         passes += info.report.passes
     run = time.perf_counter() - t1
     d = sim.store.gf["d"].vec.FV().NumPy()
-    return {"n": n, "end_time": end_time, "build_s": build, "run_s": run,
+    return {"n": n, "end_time": end_time, "fixed_dt": fixed_dt, "build_s": build, "run_s": run,
             "steps": steps, "step_retries": retries, "substeps": substeps,
             "substep_retries": substep_retries, "staggered_passes": passes,
             "threaded": bool(sim._threaded), "d_max": float(d.max()),
@@ -145,6 +155,7 @@ def worker_case4(divisor: float, phase: str) -> dict:
     del mesh
     if phase == "mesh":
         return out
+    print(json.dumps(out), flush=True)  # progress: the driver keeps the last line on timeout
     t0 = time.perf_counter()
     case = case4(maxh=L_R / divisor)  # meshes again (the case owns its mesh)
     out.update(case_s=time.perf_counter() - t0, rss_case_gb=_rss_gb())
@@ -153,6 +164,7 @@ def worker_case4(divisor: float, phase: str) -> dict:
     sim.initialise()
     out.update(build_s=time.perf_counter() - t0, rss_build_gb=_rss_gb(), dofs=_block_dofs(sim),
                threaded=bool(sim._threaded))
+    print(json.dumps(out), flush=True)
     t0 = time.perf_counter()
     if phase == "step":
         info = next(sim.steps())
@@ -170,7 +182,7 @@ def worker_case4(divisor: float, phase: str) -> dict:
             t1 = time.perf_counter()
             inv = mech.a.mat.Inverse(mech.freedofs, inverse=mech.inverse)
             out["factorize_s"] = time.perf_counter() - t1
-        del inv
+        out["inverse"] = type(inv).__name__
     out.update(step_s=time.perf_counter() - t0, rss_step_gb=_rss_gb(), blocks=timers.blocks)
     return out
 
@@ -178,13 +190,25 @@ def worker_case4(divisor: float, phase: str) -> dict:
 # ---------------------------------------------------------------------------------------
 # driver (the benchmark process)
 def _spawn(args: list[str], timeout: float | None = None) -> dict:
+    """Run a worker; its last JSON line is the result. On ``timeout`` the worker is killed
+    and its last progress line is returned with ``timed_out = True``."""
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "benchmarks.scaling", "worker", *args],
-                       cwd=HERE.parent, capture_output=True, text=True, timeout=timeout)
-    if p.returncode != 0:
-        raise RuntimeError(f"worker {args} failed:\n{p.stderr[-4000:]}")
-    out = json.loads(p.stdout.strip().splitlines()[-1])
+    p = subprocess.Popen([sys.executable, "-m", "benchmarks.scaling", "worker", *args],
+                         cwd=HERE.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    timed_out = False
+    try:
+        stdout, stderr = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        stdout, stderr = p.communicate()
+        timed_out = True
+    lines = [ln for ln in stdout.strip().splitlines() if ln.startswith("{")]
+    if not lines or (p.returncode != 0 and not timed_out):
+        raise RuntimeError(f"worker {args} failed:\n{stderr[-4000:]}")
+    out = json.loads(lines[-1])
     out["process_s"] = time.perf_counter() - t0
+    out["timed_out"] = timed_out
     return out
 
 
@@ -231,16 +255,20 @@ def _row(runs: list[dict]) -> dict:
     row["per_mech_iteration_s"] = row["mech_solve_s"] / max(row["mech_iterations"], 1)
     row["per_mech_factorization_s"] = row["mech_factorize_s"] / max(row["mech_factorizations"], 1)
     row["per_step_s"] = row["wall_median_s"] / max(row["steps"], 1)
+    row["per_tp_iteration_s"] = row["tp_solve_s"] / max(row["tp_iterations"], 1)
+    row["per_dam_iteration_s"] = row["dam_solve_s"] / max(row["dam_iterations"], 1)
     return row
 
 
-def run_case1_scaling(sizes, end_time, repeats, large_repeats, out: Path, cmd: str) -> list:
+def run_case1_scaling(sizes, end_time, repeats, large_repeats, out: Path, cmd: str,
+                      fixed_dt: float = 0.0) -> list:
     rows = []
+    stem = "case1-scaling" + (f"-fixed{fixed_dt:g}" if fixed_dt > 0 else "")
     for n in sizes:
         reps = repeats if n <= 100 else large_repeats
         runs = []
         for k in range(reps):
-            r = _spawn(["case1", str(n), repr(end_time)])
+            r = _spawn(["case1", str(n), repr(end_time), repr(fixed_dt)])
             runs.append(r)
             print(f"case1-scaling n={n} run {k + 1}/{reps}: {r['run_s']:.1f} s, "
                   f"{r['steps']} steps, {r['substeps']} substeps, "
@@ -248,12 +276,12 @@ def run_case1_scaling(sizes, end_time, repeats, large_repeats, out: Path, cmd: s
                   flush=True)
         rows.append(_row(runs))
         out.mkdir(parents=True, exist_ok=True)
-        with open(out / "case1-scaling-raw.json", "w") as fh:  # every run, for re-analysis
-            json.dump({"rows": rows}, fh, indent=1)
+        with open(out / f"{stem}-raw.json", "w") as fh:  # every run, for re-analysis
+            json.dump({"rows": rows, "end_time": end_time, "fixed_dt": fixed_dt}, fh, indent=1)
     fits = _fits(rows)
-    _write_csv(out / "case1-scaling.csv", rows)
-    _plot_scaling(out / "case1-scaling.png", rows, fits, end_time)
-    _append_case1(rows, fits, end_time, cmd)
+    _write_csv(out / f"{stem}.csv", rows)
+    _plot_scaling(out / f"{stem}.png", rows, fits, end_time, fixed_dt)
+    _append_case1(rows, fits, end_time, cmd, fixed_dt)
     return rows
 
 
@@ -270,6 +298,11 @@ def _fits(rows) -> dict:
     xb = [r["tp_dofs"] for r in rows]
     fits["(T, phi) per substep vs its dofs"] = fit_exponent(xb, [r["per_substep_s"]
                                                                  for r in rows])
+    fits["(T, phi) per Newton iteration vs its dofs"] = fit_exponent(
+        xb, [r["tp_solve_s"] / max(r["tp_iterations"], 1) for r in rows])
+    fits["damage per Newton iteration vs its dofs"] = fit_exponent(
+        [r["dam_dofs"] for r in rows],
+        [r["dam_solve_s"] / max(r["dam_iterations"], 1) for r in rows])
     xb = [r["mech_dofs"] for r in rows]
     fits["mechanics per Newton iteration vs its dofs"] = fit_exponent(
         xb, [r["per_mech_iteration_s"] for r in rows])
@@ -290,13 +323,13 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
                               for k in keys) + "\n")
 
 
-def _plot_scaling(path: Path, rows, fits, end_time) -> None:
+def _plot_scaling(path: Path, rows, fits, end_time, fixed_dt=0.0) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
     x = [r["dofs_total"] for r in rows]
     series = [("total wall", [r["wall_median_s"] for r in rows], "wall vs total dofs"),
               ("(T, phi) block", [r["tp_solve_s"] for r in rows], None),
@@ -308,13 +341,49 @@ def _plot_scaling(path: Path, rows, fits, end_time) -> None:
     ax.loglog([x0, x[-1]], [y0, y0 * (x[-1] / x0)], "k:", label="slope 1")
     ax.loglog([x0, x[-1]], [y0, y0 * (x[-1] / x0) ** 1.2], "k--", label="slope 1.2 (target)")
     for r in rows:
-        ax.annotate(f"{r['n']}$^2$", (r["dofs_total"], r["wall_median_s"]), fontsize=8)
+        ax.annotate(f"{r['n']}$^2$ ({r['steps']} steps)", (r["dofs_total"],
+                                                          r["wall_median_s"]), fontsize=7)
     ax.set_xlabel("total unknowns (all blocks); blocks at the same x")
     ax.set_ylabel("wall time [s]")
-    ax.set_title(f"Case I to t = {end_time:g} s: cost vs unknowns", fontsize=9)
+    ax.set_title(f"Case I, t = 0 to {end_time:g} s"
+                 + (f", fixed steps {fixed_dt:g} s" if fixed_dt > 0 else ", case step control")
+                 + ": wall per run and block", fontsize=9)
     ax.legend(fontsize=7)
+    unit = [("(T, phi) per substep", "tp", "per_substep_s",
+             "(T, phi) per substep vs its dofs"),
+            ("(T, phi) per Newton it.", "tp", "per_tp_iteration_s",
+             "(T, phi) per Newton iteration vs its dofs"),
+            ("mechanics per Newton it.", "mech", "per_mech_iteration_s",
+             "mechanics per Newton iteration vs its dofs"),
+            ("mechanics per factorization", "mech", "per_mech_factorization_s",
+             "mechanics per factorization (assembly + factorization) vs its dofs"),
+            ("damage per Newton it.", "dam", "per_dam_iteration_s",
+             "damage per Newton iteration vs its dofs")]
+    for label, tag, key, fit in unit:
+        if key not in rows[0]:
+            continue
+        bx.loglog([r[f"{tag}_dofs"] for r in rows], [r[key] for r in rows], "o-",
+                  label=label + (f" (slope {fits[fit]:.2f})" if fit in fits else ""))
+    bx.set_xlabel("unknowns of the block")
+    bx.set_ylabel("wall per unit of work [s]")
+    bx.set_title("unit costs (" + ", ".join(f"{r['n']}$^2$" for r in rows if r["threaded"])
+                 + " threaded)", fontsize=9)
+    bx.legend(fontsize=7)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
+
+
+def replot(out: Path, end_time: float, stem: str = "case1-scaling") -> dict:
+    """Recompute the fits, CSV and PNG from ``<stem>-raw.json`` (no runs)."""
+    with open(out / f"{stem}-raw.json") as fh:
+        rows = json.load(fh)["rows"]
+    for r in rows:
+        r["per_tp_iteration_s"] = r["tp_solve_s"] / max(r["tp_iterations"], 1)
+        r["per_dam_iteration_s"] = r["dam_solve_s"] / max(r["dam_iterations"], 1)
+    fits = _fits(rows)
+    _write_csv(out / f"{stem}.csv", rows)
+    _plot_scaling(out / f"{stem}.png", rows, fits, end_time)
+    return fits
 
 
 def _machine() -> str:
@@ -330,12 +399,17 @@ def _append(lines: list[str]) -> None:
         fh.write("\n".join(lines) + "\n")
 
 
-def _append_case1(rows, fits, end_time, cmd) -> None:
+def _append_case1(rows, fits, end_time, cmd, fixed_dt=0.0) -> None:
     reps = ", ".join(f"{r['n']}$^2$: {r['repeats']}" for r in rows)
-    lines = [f"\n## case1-scaling ({date.today().isoformat()})\n",
-             f"Case I (`case1(n=N, end_time={end_time:g})`, the case defaults: multirate "
-             f"(T, phi) substeps <= 0.02 s, damage-controlled mechanics/damage steps <= "
-             f"0.25 s) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` (building "
+    what = (f"`case1(n=N, dt={fixed_dt:g}, end_time={end_time:g})` with `time_step = "
+            f"TimeStepOptions()`: fixed mechanics/damage steps and (T, phi) substeps of "
+            f"{fixed_dt:g} s, no damage-increment control, so every N does the same steps"
+            if fixed_dt > 0 else
+            f"`case1(n=N, end_time={end_time:g})`, the case defaults: multirate (T, phi) "
+            f"substeps <= 0.02 s, damage-controlled mechanics/damage steps <= 0.25 s")
+    lines = [f"\n## case1-scaling{' fixed steps' if fixed_dt > 0 else ''} "
+             f"({date.today().isoformat()})\n",
+             f"Case I ({what}) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` (building "
              f"the spaces and forms excluded, column build), each run in a fresh process; "
              f"per-block walls by wrapping `Block.solve`, tangent assembly and factorization "
              f"by wrapping `newton._factorize` in the benchmark process.\n",
@@ -364,9 +438,16 @@ def _append_case1(rows, fits, end_time, cmd) -> None:
     _append(lines)
 
 
-def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str) -> dict:
-    r = _spawn(["case4", repr(divisor), phase])
+def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str,
+                     timeout: float = 1200.0) -> dict:
+    """``phase`` step: if the first step takes longer than ``timeout`` s, the worker is
+    stopped and one mechanics assembly + factorization is measured instead (both reported)."""
+    r = _spawn(["case4", repr(divisor), phase], timeout=timeout if phase == "step" else None)
     print(json.dumps(r, indent=1), flush=True)
+    if r["timed_out"]:
+        r = {**_spawn(["case4", repr(divisor), "factorize"]),
+             "step_timed_out_after_s": timeout}
+        print(json.dumps(r, indent=1), flush=True)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "case4-memory.json", "w") as fh:
         json.dump(r, fh, indent=1)
@@ -381,7 +462,10 @@ def _append_case4(r, cmd) -> None:
              f"Case IV (`case4(maxh=L_R/{r['divisor']:g})`) at the paper's mesh size, in one "
              f"fresh process: peak resident memory (`ru_maxrss`) after each phase "
              f"(cumulative peaks) and the wall of each phase.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; one run.\n",
+             f"Command: `{cmd}`; machine: {_machine()}; one run"
+             + (f"; the first step took longer than {r['step_timed_out_after_s']:g} s and "
+                f"was stopped, so the last phase is one mechanics assembly + factorization "
+                f"instead" if "step_timed_out_after_s" in r else "") + ".\n",
              f"Mesh: {r['ne']:,} triangles, {r['nv']:,} vertices (paper: 316,782 triangles); "
              f"dofs per block: {dofs}; threaded: {r['threaded']}.\n",
              "| phase | wall [s] | peak RSS after [GB] |", "| --- | --- | --- |",
@@ -411,12 +495,18 @@ def _append_case4(r, cmd) -> None:
 
 
 def main(argv) -> int:
+    if argv[:1] == ["replot"]:  # python -m benchmarks.scaling replot END_TIME
+        stem = argv[2] if len(argv) > 2 else "case1-scaling"
+        for k, v in replot(HERE / "results", float(argv[1]), stem).items():
+            print(f"{k}: {v:.3f}")
+        return 0
     if argv[:1] != ["worker"]:
         print("usage: python -m benchmarks run case1-scaling|case4-memory", file=sys.stderr)
         return 2
     kind = argv[1]
     if kind == "case1":
-        out = worker_case1(int(argv[2]), float(argv[3]))
+        out = worker_case1(int(argv[2]), float(argv[3]),
+                           float(argv[4]) if len(argv) > 4 else 0.0)
     else:
         out = worker_case4(float(argv[2]), argv[3])
     print(json.dumps(out))
