@@ -166,11 +166,24 @@ def worker_case4(divisor: float, phase: str) -> dict:
                threaded=bool(sim._threaded))
     print(json.dumps(out), flush=True)
     t0 = time.perf_counter()
-    if phase == "step":
+    if phase == "step":  # progress every 20 s: a stopped step still tells where time went
+        import threading
+
+        done = threading.Event()
+
+        def progress():
+            while not done.wait(20.0):
+                print(json.dumps({**out, "step_running_s": time.perf_counter() - t0,
+                                  "rss_step_gb": _rss_gb(),
+                                  "blocks": json.loads(json.dumps(timers.blocks))}),
+                      flush=True)
+
+        threading.Thread(target=progress, daemon=True).start()
         info = next(sim.steps())
         out.update(step_dt=info.dt, step_retries=info.retries, substeps=info.report.substeps,
                    newton_iterations=info.report.newton_iterations,
                    factorizations=info.report.factorizations, passes=info.report.passes)
+        done.set()
     else:
         from ngsolve import TaskManager
 
@@ -446,7 +459,7 @@ def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str,
     print(json.dumps(r, indent=1), flush=True)
     if r["timed_out"]:
         r = {**_spawn(["case4", repr(divisor), "factorize"]),
-             "step_timed_out_after_s": timeout}
+             "step_timed_out_after_s": timeout, "stopped_step": r}
         print(json.dumps(r, indent=1), flush=True)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "case4-memory.json", "w") as fh:
@@ -485,6 +498,12 @@ def _append_case4(r, cmd) -> None:
         lines.append(f"| one mechanics assembly ({r['linearize_s']:.1f} s) + sparsecholesky "
                      f"factorization ({r['factorize_s']:.1f} s) | {r['step_s']:.1f} | "
                      f"{r['rss_step_gb']:.2f} |")
+    stopped = r.get("stopped_step")
+    if stopped and "step_running_s" in stopped:
+        lines.append(f"| first time step, stopped after {stopped['step_running_s']:.0f} s "
+                     f"(last progress report) | > {stopped['step_running_s']:.0f} | "
+                     f">= {stopped['rss_step_gb']:.2f} |")
+        r = {**r, "blocks": stopped.get("blocks")}
     blocks = r.get("blocks") or {}
     if blocks:
         lines += ["", "Per block in the first step: " + "; ".join(
