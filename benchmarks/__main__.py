@@ -4,7 +4,7 @@
     python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
                                            [--large-repeats 1] [--fixed-dt S]
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
-                                          [--timeout 1200]
+                                          [--timeout 1200] [--no-fallback]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
@@ -124,7 +124,8 @@ def _case1_scaling(args, out: Path, cmd: str) -> int:
 def _case4_memory(args, out: Path, cmd: str) -> int:
     from .scaling import run_case4_memory
 
-    run_case4_memory(args.maxh_divisor, args.phase, out, cmd, args.timeout)
+    run_case4_memory(args.maxh_divisor, args.phase, out, cmd, args.timeout,
+                     not args.no_fallback)
     return 0
 
 
@@ -221,7 +222,10 @@ def main(argv=None) -> int:
     g.add_argument("--phase", choices=("step", "factorize", "mesh"), default="step",
                    help="case4-memory: last phase measured")
     g.add_argument("--timeout", type=float, default=1200.0,
-                   help="case4-memory: longest first step [s]; then factorize only")
+                   help="case4-memory: longest worker (meshing, set-up, first step) [s]; "
+                        "then one mechanics factorization is measured instead")
+    g.add_argument("--no-fallback", action="store_true",
+                   help="case4-memory: after --timeout, report the stopped step only")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)

@@ -173,10 +173,12 @@ def worker_case4(divisor: float, phase: str) -> dict:
 
         def progress():
             while not done.wait(20.0):
-                print(json.dumps({**out, "step_running_s": time.perf_counter() - t0,
-                                  "rss_step_gb": _rss_gb(),
-                                  "blocks": json.loads(json.dumps(timers.blocks))}),
-                      flush=True)
+                try:
+                    line = json.dumps({**out, "step_running_s": time.perf_counter() - t0,
+                                       "rss_step_gb": _rss_gb(), "blocks": timers.blocks})
+                except RuntimeError:  # a timer dict grew while being read: next time
+                    continue
+                print(line, flush=True)
 
         threading.Thread(target=progress, daemon=True).start()
         info = next(sim.steps())
@@ -216,10 +218,15 @@ def _spawn(args: list[str], timeout: float | None = None) -> dict:
         p.kill()
         stdout, stderr = p.communicate()
         timed_out = True
-    lines = [ln for ln in stdout.strip().splitlines() if ln.startswith("{")]
-    if not lines or (p.returncode != 0 and not timed_out):
+    out = None
+    for ln in reversed(stdout.strip().splitlines()):  # a killed worker may cut its last line
+        try:
+            out = json.loads(ln)
+            break
+        except ValueError:
+            continue
+    if out is None or (p.returncode != 0 and not timed_out):
         raise RuntimeError(f"worker {args} failed:\n{stderr[-4000:]}")
-    out = json.loads(lines[-1])
     out["process_s"] = time.perf_counter() - t0
     out["timed_out"] = timed_out
     return out
@@ -452,12 +459,15 @@ def _append_case1(rows, fits, end_time, cmd, fixed_dt=0.0) -> None:
 
 
 def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str,
-                     timeout: float = 1200.0) -> dict:
-    """``phase`` step: if the first step takes longer than ``timeout`` s, the worker is
-    stopped and one mechanics assembly + factorization is measured instead (both reported)."""
+                     timeout: float = 1200.0, fallback: bool = True) -> dict:
+    """``phase`` step: if the worker (meshing, set-up and first step) takes longer than
+    ``timeout`` s, it is stopped and (``fallback``) one mechanics assembly + factorization
+    is measured instead (both reported)."""
     r = _spawn(["case4", repr(divisor), phase], timeout=timeout if phase == "step" else None)
     print(json.dumps(r, indent=1), flush=True)
-    if r["timed_out"]:
+    if r["timed_out"] and not fallback:
+        r = {**r, "step_timed_out_after_s": timeout, "stopped_step": r, "phase": "stopped"}
+    elif r["timed_out"]:
         r = {**_spawn(["case4", repr(divisor), "factorize"]),
              "step_timed_out_after_s": timeout, "stopped_step": r}
         print(json.dumps(r, indent=1), flush=True)
@@ -476,9 +486,11 @@ def _append_case4(r, cmd) -> None:
              f"fresh process: peak resident memory (`ru_maxrss`) after each phase "
              f"(cumulative peaks) and the wall of each phase.\n",
              f"Command: `{cmd}`; machine: {_machine()}; one run"
-             + (f"; the first step took longer than {r['step_timed_out_after_s']:g} s and "
-                f"was stopped, so the last phase is one mechanics assembly + factorization "
-                f"instead" if "step_timed_out_after_s" in r else "") + ".\n",
+             + (f"; the worker took longer than {r['step_timed_out_after_s']:g} s and was "
+                f"stopped in the first step"
+                + (", so the last phase is one mechanics assembly + factorization instead"
+                   if r["phase"] == "factorize" else "")
+                if "step_timed_out_after_s" in r else "") + ".\n",
              f"Mesh: {r['ne']:,} triangles, {r['nv']:,} vertices (paper: 316,782 triangles); "
              f"dofs per block: {dofs}; threaded: {r['threaded']}.\n",
              "| phase | wall [s] | peak RSS after [GB] |", "| --- | --- | --- |",
@@ -488,7 +500,9 @@ def _append_case4(r, cmd) -> None:
              f"{r['rss_case_gb']:.2f} |",
              f"| Simulation(): spaces, forms, initial data | {r['build_s']:.1f} | "
              f"{r['rss_build_gb']:.2f} |"]
-    if r["phase"] == "step":
+    if r["phase"] == "stopped":
+        pass  # only the stopped step's progress line below
+    elif r["phase"] == "step":
         lines.append(f"| first time step (dt = {r['step_dt']:.4g} s, {r['substeps']} "
                      f"substeps, Newton its {r['newton_iterations']}, "
                      f"{r['factorizations']} factorizations, {r['passes']} passes, "
