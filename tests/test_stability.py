@@ -127,9 +127,9 @@ ROWS = [
         "'intact' (Case IV's choice: compressed volume keeps its stiffness)",
         {"eps0": 0.09, "compression": "intact"}, fixed=True, expect=_expect_fixed,
         xfail="also stops at step 1 (mechanics Newton line search at every dt down to "
-              "dt/1024, 11 retries): keeping the compressed volume stiff does not make "
-              "eps0 = 0.09 under full confinement solvable on this mesh, unlike Case IV's "
-              "eps0 = 0.03"),
+              "dt/1024, 11 retries): the first mechanics solves fail at d = 0 on this mesh; "
+              "at 24 x 24 the row runs 98 steps to t = 1.07 s (d_max 0.98, no inversion) "
+              "before a mechanics line search fails (docs/stability.md)"),
     Row("coarse-n4", "4 x 4 cells: h = 2.5 mm > interface width sqrt(beta/f0) = 1.7 mm "
         "(initial layer 0.2 mm)", size=4),
     Row(THAW, "thaw: boundary ramp 273 K -> 1.2 T_m = 327.6 K on the partly frozen start",
