@@ -37,6 +37,10 @@ PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
 SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
 #: a scene needing more steps than this (end_time / dt) is refused: it would never finish
 MAX_STEPS = 1e9
+#: compile modes of the forms (Scene.compile)
+COMPILE_MODES = ("auto", "fast", "real", "none")
+#: above this many unknowns (all fields) ``compile="auto"`` builds the forms as C++
+AUTO_REAL_NDOF = 100_000
 
 
 def _real(v) -> bool:
@@ -170,8 +174,10 @@ class Scene:
             (max nodal change) since the block's last solve, e.g.
             ``{"mechanics": {"T": 0.5, "phi": 0.02}}``. Output instants always solve
             everything; default: solve every block in every step (the paper's scheme).
-        compile: ``"fast"`` (NGSolve ``Compile()``), ``"real"`` (C++ via g++, for long runs)
-            or ``"none"``.
+        compile: ``"auto"`` (default: ``"real"`` when the scene has more than
+            ``AUTO_REAL_NDOF`` unknowns, where a run takes hours and the C++ build tens of
+            seconds, else ``"fast"``), ``"fast"`` (NGSolve ``Compile()``), ``"real"`` (C++
+            via the system compiler; falls back to ``"fast"`` without one) or ``"none"``.
         substep: multirate time stepping. ``None`` (default): every block takes the step
             ``dt`` (the paper's scheme). A number ``h``: the first block -- which must not
             contain mechanics or damage, e.g. (thermal, freezing) -- is integrated over each
@@ -205,7 +211,7 @@ class Scene:
     thermoelastic: bool = False
     bounds_tol: float = 0.05
     lazy: dict[str, dict[str, float]] = field(default_factory=dict)
-    compile: str = "fast"
+    compile: str = "auto"
     substep: float | None = None
     newton: NewtonOptions = field(default_factory=NewtonOptions)
     newton_by_field: dict[str, NewtonOptions] = field(default_factory=dict)
@@ -291,8 +297,9 @@ class Scene:
                 self.mechanics_formulation == "mixed" and self.displacement_order < 2):
             raise ValueError(f"Scene.displacement_order = {self.displacement_order!r}: must "
                              "be an int >= 1 (>= 2 for the mixed formulation)")
-        if not isinstance(self.compile, str) or self.compile not in ("none", "fast", "real"):
-            raise ValueError(f"Scene.compile = {self.compile!r}: must be 'none', 'fast' or 'real'")
+        if not isinstance(self.compile, str) or self.compile not in COMPILE_MODES:
+            raise ValueError(f"Scene.compile = {self.compile!r}: must be one of "
+                             f"{', '.join(repr(m) for m in COMPILE_MODES)}")
         if not (_real(self.bounds_tol) and 0 <= self.bounds_tol < 1):
             raise ValueError(f"Scene.bounds_tol = {self.bounds_tol!r}: must lie in [0, 1)")
         if self.T_reference is not None and not (_finite(self.T_reference)

@@ -38,7 +38,7 @@ from .physics.damage import DamageField
 from .physics.freezing import FreezingField
 from .physics.mechanics import MechanicsField
 from .physics.thermal import ThermalField
-from .scene import Scene
+from .scene import AUTO_REAL_NDOF, Scene
 from .solvers.block import Block, DirichletBC
 from .solvers.staggered import StaggeredScheme, StepReport
 from .store import FieldStore
@@ -82,8 +82,9 @@ class Simulation:
         self.store = FieldStore(mesh, self.fields, self.ctx)
         bcs = self._dirichlet_bcs()
         fixed = self._pinned_dofs()
+        self.compile = _compile_mode(scene.compile, self.store)
         self.blocks = [Block([self.fields[f] for f in group], self.store, self.ctx, bcs, fixed,
-                             scene.newton_options(group), compile=scene.compile,
+                             scene.newton_options(group), compile=self.compile,
                              lazy={s: tol for f in group
                                    for s, tol in scene.lazy.get(f, {}).items()
                                    if s in self.store.gf})
@@ -459,6 +460,14 @@ class Simulation:
         bnd = self.mesh.Boundaries(region)
         return Integrate(cf * ds(definedon=bnd), self.mesh) / Integrate(
             1.0 * ds(definedon=bnd), self.mesh)
+
+
+def _compile_mode(mode: str, store) -> str:
+    """``Scene.compile`` with ``"auto"`` resolved by the number of unknowns."""
+    if mode != "auto":
+        return mode
+    ndof = sum(space.ndof for space in store.spaces.values())
+    return "real" if ndof > AUTO_REAL_NDOF else "fast"
 
 
 def _diameter(mesh) -> float:

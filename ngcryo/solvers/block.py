@@ -9,6 +9,8 @@ contributes its residual -- the derivative of its energy with respect to its own
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from ngsolve import BilinearForm, CoefficientFunction, FESpace, GridFunction, Variation
 
@@ -193,15 +195,22 @@ def _integrals(terms: dict, compile: str):
     """Sum of ``density * measure`` over named terms.
 
     ``compile``: ``"none"``, ``"fast"`` (NGSolve's ``Compile()``, 4-5x faster assembly) or
-    ``"real"`` (``Compile(realcompile=True)``: C++ code, another ~1.5x, ~5 s of g++ per form
-    and process -- worth it for long runs).
+    ``"real"`` (``Compile(realcompile=True)``: C++ code through the system compiler, another
+    2.5-4.4x on residuals and tangents at 100^2 (benchmarks/RESULTS.md, "compile-modes"),
+    for tens of seconds of g++ per process). If the C++ build fails (no compiler), the
+    term falls back to ``"fast"`` with a warning.
     """
     if compile not in ("none", "fast", "real"):
         raise ValueError(f"compile = {compile!r}: must be 'none', 'fast' or 'real'")
     total = None
     for density, measure in terms.values():
         if compile == "real":
-            density = density.Compile(realcompile=True, wait=True)
+            try:
+                density = density.Compile(realcompile=True, wait=True)
+            except Exception as err:  # no C++ compiler, or it failed: stay correct
+                warnings.warn(f"compile='real' failed ({err}); using compile='fast'",
+                              RuntimeWarning, stacklevel=2)
+                density = density.Compile()
         elif compile == "fast":
             density = density.Compile()
         integral = density * measure
