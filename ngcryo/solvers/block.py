@@ -196,9 +196,9 @@ def _integrals(terms: dict, compile: str):
 
     ``compile``: ``"none"``, ``"fast"`` (NGSolve's ``Compile()``, 4-5x faster assembly) or
     ``"real"`` (``Compile(realcompile=True)``: C++ code through the system compiler, another
-    2.5-4.4x on residuals and tangents at 100^2 (benchmarks/RESULTS.md, "compile-modes"),
-    for tens of seconds of g++ per process). If the C++ build fails (no compiler), the
-    term falls back to ``"fast"`` with a warning.
+    1.2-1.8x on the (T, phi) residual and tangent and 1.0-1.6x on mechanics at 100^2
+    (benchmarks/RESULTS.md, "compile-modes"), for 1-3 min of g++ per process). If the C++
+    build fails (no compiler), the term falls back to ``"fast"`` with a warning.
     """
     if compile not in ("none", "fast", "real"):
         raise ValueError(f"compile = {compile!r}: must be 'none', 'fast' or 'real'")
