@@ -37,6 +37,18 @@ __all__ = [
 ]
 
 
+def finite_real(value: Any) -> float | None:
+    """``float(value)`` for a finite real number that is not a bool, else None (also for an
+    int beyond the float range)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    try:
+        value = float(value)
+    except (OverflowError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
 def _check_number(owner: str, name: str, value: Any, *, positive: bool = False,
                   nonnegative: bool = False, interval: tuple[float, float] | None = None) -> float:
     """Validate one scalar; raise ValueError naming parameter, value and allowed range."""
@@ -45,12 +57,14 @@ def _check_number(owner: str, name: str, value: Any, *, positive: bool = False,
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{label} = {reprlib.repr(value)} ({type(value).__name__}): must be "
                          "a real number")
-    try:
-        value = float(value)
-    except (OverflowError, ValueError):  # an int beyond the float range
-        raise ValueError(f"{label} = {reprlib.repr(value)}: must be finite") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{label} = {value!r}: must be finite")
+    real = finite_real(value)
+    if real is None:  # NaN, infinite, or an int beyond the float range
+        try:
+            shown = repr(float(value))
+        except OverflowError:
+            shown = reprlib.repr(value)
+        raise ValueError(f"{label} = {shown}: must be finite")
+    value = real
     if positive and value <= 0:
         raise ValueError(f"{label} = {value!r}: must be > 0")
     if nonnegative and value < 0:

@@ -70,12 +70,10 @@ class MechanicsField(Field):
     def _pressure(self, state: State):
         return state["p"] if self.formulation == "mixed" else None
 
-    def undegraded_energy(self, state: State, ctx: Context, grad_u=None, mixed: bool = False):
+    def undegraded_energy(self, state: State, ctx: Context, grad_u=None):
         """psi_0: the energy that drives damage (history variable, paper eq. history_var)."""
         grad_u = state.grad("u") if grad_u is None else grad_u
-        pressure = self._pressure(state) if mixed else None
-        return elastic_energy(grad_u, self.eigenstrain(state, ctx), ctx.material.elastic,
-                              pressure)
+        return elastic_energy(grad_u, self.eigenstrain(state, ctx), ctx.material.elastic)
 
     def stored_energy(self, state: State, ctx: Context, grad_u=None):
         """psi_el = g_d(d) psi_0, in the formulation's own (mixed or not) form."""

@@ -4,10 +4,11 @@ allowed, never a TypeError from a comparison."""
 from __future__ import annotations
 
 import math
-import numbers
 import reprlib
 
 import numpy as np
+
+from ..parameters import finite_real
 
 __all__ = ["require_bool", "require_int", "require_number"]
 
@@ -28,15 +29,8 @@ def require_number(owner, name: str, lo: float, hi: float = math.inf,
                    closed_lo: bool = False) -> None:
     """``owner.name`` is a finite real number (not a bool) in (lo, hi), or [lo, hi)."""
     value = getattr(owner, name)
-    ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-    if ok:
-        try:
-            v = float(value)
-        except (OverflowError, ValueError):  # an int beyond the float range
-            ok = False
-        else:
-            ok = math.isfinite(v) and (v >= lo if closed_lo else v > lo) and v < hi
-    if not ok:
+    v = None if isinstance(value, np.bool_) else finite_real(value)
+    if v is None or not ((v >= lo if closed_lo else v > lo) and v < hi):
         bound = (f"{'>=' if closed_lo else '>'} {lo:g}" if hi == math.inf else
                  f"in {'[' if closed_lo else '('}{lo:g}, {hi:g})")
         raise ValueError(f"{_label(owner, name, value)}: must be a finite number {bound}")
