@@ -161,6 +161,11 @@ class Block:
         return any(np.max(np.abs(self.store.gf[s].vec.FV().NumPy() - self._inputs_at_solve[s]),
                           initial=0.0) > tol for s, tol in self.lazy.items())
 
+    def refresh_tangent(self) -> None:
+        """Make the next solve start from a freshly assembled and factorized tangent (the
+        direct solver's symbolic analysis is kept and reused)."""
+        self.solver_cache["stale"] = True
+
     def forget_inputs(self) -> None:
         """Force the next solve (after a step was undone)."""
         self._inputs_at_solve = None

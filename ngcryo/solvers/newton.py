@@ -27,7 +27,14 @@ __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
 
 @dataclass(frozen=True)
 class NewtonOptions:
-    """Controls of :func:`newton_solve` (MOOSE-like names)."""
+    """Controls of :func:`newton_solve` (MOOSE-like names).
+
+    ``rtol``/``xtol``: per-symbol residual reduction / increment tests (module docstring);
+    ``max_backtracks``: halvings of a fresh Newton step; ``max_growth``: largest residual
+    growth of a full fresh step (1 = monotone); ``reuse_factorization``: modified Newton --
+    a kept factorization's step is taken while it decreases the residual, and the tangent is
+    refactorized after any step that contracted it by less than ``max_chord_rate``.
+    """
 
     max_its: int = 25
     rtol: float = 1e-9
@@ -82,6 +89,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             them is accepted without any factorization.
         cache: dict kept by the caller between solves; the direct solver's ordering and
             symbolic factorization are made once and reused (``Inverse.Update()``).
+            ``cache["stale"] = True`` makes the first iteration refactorize (the kept
+            factorization is then only updated, not used as a chord tangent).
     Returns:
         NewtonReport. Raises ConvergenceError with the residual history on failure.
     """
@@ -89,6 +98,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     r = w.CreateVector()
     du = w.CreateVector()
     w_trial = w.CreateVector()
+    r_at_w = w.CreateVector()
     free = cache.get("free") if cache is not None else None
     if free is None:
         free = np.array(list(freedofs), dtype=bool)
@@ -114,7 +124,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     reuse = options.reuse_factorization and cache is not None
     # (always tried when kept: the choice must not depend on timings, so that a run's iterates
     # depend only on its state -- the contraction test below drops a stale factorization)
-    fresh_needed = not (reuse and cache.get("inverse") is not None)
+    stale = cache.pop("stale", False) if cache is not None else False
+    fresh_needed = stale or not (reuse and cache.get("inverse") is not None)
     for it in range(options.max_its):
         rn = r.FV().NumPy()
         norms = _norms(rn, free_index)
@@ -167,6 +178,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, norms)))
         alpha = 1.0
         accepted = False
+        if not fresh:
+            r_at_w.data = r  # restored if the stale step is refused
         for _ in range(options.max_backtracks if fresh else 1):
             w_trial.data = w + alpha * du
             a.Apply(w_trial, r)
@@ -179,8 +192,9 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 # ``options.max_growth`` times (Newton through a hump of a non-convex
                 # incremental potential); shorter steps must decrease it
                 factor = options.max_growth if alpha == 1.0 else 1 - 1e-4 * alpha
-            else:  # a stale tangent must contract the residual, or it is dropped
-                factor = options.max_chord_rate
+            else:  # a stale tangent's step is kept if it decreases the residual; it is
+                # refactorized after the step unless it contracted by max_chord_rate (below)
+                factor = 1 - 1e-4
             decrease = trial_merit <= factor * merit or trial_work <= factor * work
             # the first full step of a solve is the linear response to the step's load
             # increment (like the Dirichlet lifting): taken when finite if a symbol started
@@ -192,7 +206,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         if not accepted:
             if not fresh:  # retry this iteration with the current tangent
                 fresh_needed = True
-                a.Apply(w, r)
+                r.data = r_at_w
                 report.residuals.pop()
                 continue
             raise ConvergenceError(
@@ -218,11 +232,17 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
 
 
 
+#: direct solvers whose ``Update()`` refactorizes the changed values of the same matrix in
+#: place, keeping the ordering and symbolic analysis: sparsecholesky, and pardiso (NGSolve's
+#: MKL wrapper: numeric phase 22 only; 2.3x faster than a new inverse of the (T, phi)
+#: tangent at 100^2; tests/test_newton.py checks the refactorized solve)
+UPDATABLE = ("sparsecholesky", "pardiso")
+
+
 def _factorize(a, w, freedofs, inverse: str, cache):
     """Assemble the tangent at w and factorize it (reusing the symbolic step if cached)."""
     a.AssembleLinearization(w)
-    # only sparsecholesky's Update() is known to refactorize changed values in place
-    inv = cache.get("inverse") if cache is not None and inverse == "sparsecholesky" else None
+    inv = cache.get("inverse") if cache is not None and inverse in UPDATABLE else None
     if inv is None:
         inv = a.mat.Inverse(freedofs, inverse=inverse)
     else:

@@ -1,0 +1,99 @@
+"""The Newton solver's economies leave the solution unchanged (issue 4).
+
+* ``Inverse.Update()`` (symbolic analysis reused) solves the *re-assembled* tangent exactly,
+  for both direct solvers that use it (sparsecholesky, pardiso): the residual of the solve
+  is round-off, while the stale factorization's is not.
+* Modified Newton (a kept factorization's step taken while it decreases the residual) and the
+  (T, phi) substep predictor change the iterates, not the solution: on the same steps the
+  fields agree with full Newton from the last substep to the Newton tolerance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from ngsolve import H1, BilinearForm, GridFunction, Variation, dx, grad, x, y
+from ngsolve.meshes import MakeStructured2DMesh
+
+from ngcryo import Simulation
+from ngcryo.cases import case1
+from ngcryo.solvers.block import available_inverse
+from ngcryo.solvers.newton import UPDATABLE, _factorize
+
+
+def _nonlinear_form(symmetric: bool):
+    """On the unit square, u = 0 on the boundary, a tangent that depends on the state:
+    symmetric, the energy (1 + u^2) |grad u|^2 / 2 + u^4 / 4 - u (a ``Variation``); else the
+    residual of -lap u + u^3 + 5 u du/dx = 1."""
+    mesh = MakeStructured2DMesh(quads=True, nx=12, ny=12)
+    V = H1(mesh, order=2, dirichlet=".*")
+    u, v = V.TnT()
+    a = BilinearForm(V, symmetric=symmetric)
+    if symmetric:
+        a += Variation((0.5 * (1 + u * u) * grad(u) * grad(u) + u ** 4 / 4 - u) * dx)
+    else:
+        a += (grad(u) * grad(v) + u ** 3 * v + 5.0 * u * grad(u)[0] * v - v) * dx
+    return V, a
+
+
+@pytest.mark.parametrize("solver", UPDATABLE)
+def test_update_refactorizes_the_reassembled_tangent(solver):
+    symmetric = solver == "sparsecholesky"
+    if not symmetric and available_inverse(False) != "pardiso":
+        pytest.skip("MKL pardiso not loadable")
+    V, a = _nonlinear_form(symmetric)
+    gf = GridFunction(V)
+    cache: dict = {}
+    first = _factorize(a, gf.vec, V.FreeDofs(), solver, cache)
+    gf.Set(10 * x * (1 - x) * y * (1 - y) * (1 + x))  # a state with another tangent
+    rhs = gf.vec.CreateVector()
+    rhs.FV().NumPy()[:] = np.random.default_rng(0).standard_normal(V.ndof)
+    free = np.array(list(V.FreeDofs()), dtype=bool)
+    rhs.FV().NumPy()[~free] = 0.0
+    sol, check = rhs.CreateVector(), rhs.CreateVector()
+
+    def residual(inverse) -> float:
+        sol.data = inverse * rhs
+        check.data = a.mat * sol
+        return float(np.max(np.abs((check.FV().NumPy() - rhs.FV().NumPy())[free])))
+
+    a.AssembleLinearization(gf.vec)
+    stale = residual(first)
+    updated = _factorize(a, gf.vec, V.FreeDofs(), solver, cache)
+    assert updated is first  # the same object, refactorized in place
+    assert stale > 1e-2 and residual(updated) < 1e-11, (stale, residual(updated))
+
+
+def _case1_lines(predictor: bool, full_newton: bool = False):
+    """Case I, 12^2, to 0.4 s on fixed steps (0.05 s, (T, phi) substeps 0.01 s): T, phi, d
+    and the (T, phi) Newton iterations; ``full_newton``: a fresh tangent every iteration."""
+    scene = case1(n=12, dt=0.05, end_time=0.4).scene
+    newton = {}
+    if full_newton:
+        newton = dict(newton=dataclasses.replace(scene.newton, reuse_factorization=False),
+                      newton_by_field={k: dataclasses.replace(v, reuse_factorization=False)
+                                       for k, v in scene.newton_by_field.items()})
+    scene = dataclasses.replace(scene, substep=0.01, **newton, time_step=dataclasses.replace(
+        scene.time_step, target_change={}, adapt_substeps=False, predictor=predictor))
+    sim = Simulation(scene)
+    its = substeps = 0
+    for info in sim.steps():
+        its += info.report.newton_iterations["thermal+freezing"]
+        substeps += info.report.substeps
+    return ({s: sim.store.gf[s].vec.FV().NumPy().copy() for s in ("T", "phi", "d")},
+            its, substeps)
+
+
+def test_predictor_and_modified_newton_keep_the_solution():
+    full, _, n_full = _case1_lines(predictor=False, full_newton=True)
+    plain, its_plain, n_plain = _case1_lines(predictor=False)
+    predicted, its_predicted, n_predicted = _case1_lines(predictor=True)
+    assert n_full == n_plain == n_predicted == 40
+    assert its_predicted < its_plain  # what the predictor is for
+    for s, ref in full.items():  # rtol = xtol = 1e-4 of the cases
+        scale = max(np.max(np.abs(ref)), 1e-300)
+        for run in (plain, predicted):
+            diff = np.max(np.abs(run[s] - ref)) / scale
+            assert diff < 1e-5, (s, diff)
