@@ -98,9 +98,11 @@ def initial_phi(distance, L: float = L_R):
 THERMAL_SUBSTEP = 0.02
 #: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
 DAMAGE_INCREMENT = 0.005
-#: Newton tolerance of the cases: fields agree with rtol = 1e-9 runs to ~1e-8 relative
-#: (Case I, 40^2, 3 s: d 3e-9, P22 2e-8) at a third of the mechanics iterations
-CASE_NEWTON = NewtonOptions(rtol=1e-6, xtol=1e-6)
+#: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
+#: 5e-7 (relative) and 8e-6 K (Case I, 24^2, 1 s; benchmarks/RESULTS.md "case1-solver"),
+#: four orders below the time-step error, for 40 % fewer (T, phi) and 26 % fewer
+#: mechanics iterations than rtol = 1e-6 (with the substep predictor)
+CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
 #: mechanics: a monotone line search (no full step that raises the residual) and more
 #: iterations -- a confined, damaged zone under compression (Case IV) makes the
 #: non-monotone step of the (T, phi) block cycle, and converges monotonically in ~30

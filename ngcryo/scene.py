@@ -114,6 +114,14 @@ class TimeStepOptions:
             ``growth``), so steps are short while damage grows and long once it has
             settled; a step whose change exceeds twice its target is redone shorter.
             Only for fields outside a substepped first block.
+        predictor: start the Newton iteration of a (T, phi) substep from the linear
+            extrapolation of the step's last two substeps instead of the last one (fewer
+            iterations; the first substep of a step starts from the step's start state).
+        adapt_substeps: shrink a (T, phi) substep by 0.7 after a solve of more than 8
+            Newton iterations and grow it only after one of at most 4 (default); False keeps
+            substeps at ``scene.substep`` except after a failure (cut back, then regrown by
+            ``growth`` per solve), so that runs with other solver settings take the same
+            substeps (solver and time-step studies).
     """
 
     cutback: float = 0.5
@@ -121,6 +129,8 @@ class TimeStepOptions:
     grow_after: int = 3
     dt_min: float | None = None
     target_change: dict[str, float] = field(default_factory=dict)
+    predictor: bool = True
+    adapt_substeps: bool = True
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -135,6 +145,10 @@ class TimeStepOptions:
         if self.dt_min is not None and not (_finite(self.dt_min) and self.dt_min > 0):
             raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be None or a "
                              "finite number > 0")
+        for name in ("predictor", "adapt_substeps"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"TimeStepOptions.{name} = {getattr(self, name)!r}: must be "
+                                 "True or False")
         if not isinstance(self.target_change, Mapping):
             raise ValueError(f"TimeStepOptions.target_change = {self.target_change!r}: must "
                              "be a dict {symbol: target}, e.g. {'d': 0.005}")

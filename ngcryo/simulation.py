@@ -280,10 +280,11 @@ class Simulation:
         t_end = self.t + dt
         # each step starts from a fresh tangent: the iterates (and the substep sizes that
         # follow from Newton counts) then depend only on the state at the step's start, so
-        # a resumed run repeats the uninterrupted one; factorizations are still reused
+        # a resumed run repeats the uninterrupted one (to round-off: the direct solvers'
+        # symbolic analysis is reused across steps); factorizations are still reused
         # within the step (modified Newton across iterations and staggered passes)
         for block in self.blocks:
-            block.solver_cache.pop("inverse", None)
+            block.refresh_tangent()
         sub = None
         if self.scene.substep is not None:
             sub = self._substeps(self.t, t_end)
@@ -302,7 +303,9 @@ class Simulation:
         """Integrate the first block from t0 to t1 by adaptive substeps (``scene.substep``).
 
         The substep grows by ``time_step.growth`` after a solve of at most 4 Newton
-        iterations, shrinks by 0.7 after more than 8, and is cut by ``time_step.cutback``
+        iterations, shrinks by 0.7 after more than 8 (unless ``time_step.adapt_substeps`` is
+        False: then it grows after every solve), starts from the predictor
+        (``time_step.predictor``, :meth:`_predict`), and is cut by ``time_step.cutback``
         on failure (counted in ``_substep_retries``, the step report's ``substep_retries``);
         below ``substep / 1024`` the whole step fails (and is cut).
         """
@@ -312,16 +315,21 @@ class Simulation:
         if self._step_start is None:
             self._step_start = {sym: self.store.gf_old[sym].vec.CreateVector()
                                 for sym in symbols}
+            self._substep_before = {sym: self.store.gf_old[sym].vec.CreateVector()
+                                    for sym in symbols}
         for sym in symbols:  # the step's start, for _undo (gf_old moves with the substeps)
             self._step_start[sym].data = self.store.gf_old[sym].vec
         h = min(self.substep_next, s.substep)
         tau, count, iterations, factorizations = t0, 0, 0, 0
+        h_prev = None  # length of the last accepted substep of this step
         while tau < t1 - 1e-12 * max(t1, 1.0):
             left = t1 - tau
             h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
             self.dt.Set(h_try)
             self.time.Set(tau + h_try)
-            block.solver_cache.pop("inverse", None)  # fresh tangent per substep (see above)
+            block.refresh_tangent()  # fresh tangent per substep (see above)
+            if h_prev is not None and s.time_step.predictor:
+                self._predict(symbols, h_try / h_prev)
             try:
                 rep = block.solve(tau + h_try, first_pass=True, force=True)
                 self._check_bounds(symbols)
@@ -336,17 +344,32 @@ class Simulation:
                         f"t = {tau:.6g} s: {err}", block.name, err.history) from err
                 continue
             for sym in symbols:
+                if s.time_step.predictor:
+                    self._substep_before[sym].data = self.store.gf_old[sym].vec
                 self.store.gf_old[sym].vec.data = self.store.gf[sym].vec
+            h_prev = h_try
             tau += h_try
             count += 1
             iterations += rep.iterations
             factorizations += rep.factorizations
-            if rep.iterations <= 4:
+            if rep.iterations <= 4 or not ts.adapt_substeps:
                 h = min(max(h, h_try) * ts.growth, s.substep)
             elif rep.iterations > 8:
                 h = 0.7 * h_try
         self.substep_next = h
         return block.name, iterations, factorizations, count
+
+    def _predict(self, symbols, ratio: float) -> None:
+        """Initial guess of a substep: linear extrapolation of the last two substeps of this
+        step, ``w = w_n + ratio (w_n - w_{n-1})`` (``ratio`` = new / last substep length),
+        phase fields clipped to [0, 1]. Only within a step, so that the iterates depend only
+        on the state at the step's start (a resumed run repeats the uninterrupted one)."""
+        for sym in symbols:
+            now = self.store.gf_old[sym].vec.FV().NumPy()
+            guess = now + ratio * (now - self._substep_before[sym].FV().NumPy())
+            if sym in ("phi", "d"):
+                np.clip(guess, 0.0, 1.0, out=guess)
+            self.store.gf[sym].vec.FV().NumPy()[:] = guess
 
     def _undo(self) -> None:
         if self.scene.substep is not None and self._step_start is not None:

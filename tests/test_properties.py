@@ -192,6 +192,8 @@ TIME_STEP_RULES = {
     "target_change": lambda v: isinstance(v, dict) and all(
         k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
         for k, t in v.items()),
+    "predictor": lambda v: isinstance(v, (bool, np.bool_)),
+    "adapt_substeps": lambda v: isinstance(v, (bool, np.bool_)),
 }
 NEWTON_RULES = {
     "max_its": _int_at_least(1), "rtol": _open01, "xtol": _open01,
@@ -222,6 +224,7 @@ def _options_property(cls, rules, name, value):
 @example(name="growth", value=float("nan"))
 @example(name="grow_after", value=0)
 @example(name="target_change", value=None)
+@example(name="predictor", value=1)
 def test_time_step_options_are_accepted_or_named(name, value):
     """TimeStepOptions: every field accepted with a usable value or refused by name."""
     _options_property(TimeStepOptions, TIME_STEP_RULES, name, value)

@@ -110,9 +110,10 @@ ROWS = [
         boundary_temperature=77.0, expect=_expect_ln2),
     Row("fixed-eps0=0.09", "u = 0 on all sides, eps0 = 0.09", {"eps0": 0.09}, fixed=True,
         expect=_expect_fixed,
-        xfail="stops at step 1 (t = 0): Newton (mechanics) line search fails after 8 "
-              "halvings (residual per unknown u 3.4, p 1e-9) at every dt down to dt_min = "
-              "dt/1024 (11 retries): the initial frozen layer's eps0 acts whatever the step; "
+        xfail="stops at step 1 (t = 0): the mechanics Newton fails at every dt down to "
+              "dt_min = dt/1024 (11 retries: line search after 8 halvings, the iteration "
+              "limit, or inverted elements; first residual per unknown u ~7, p 2e-9): the "
+              "initial frozen layer's eps0 acts whatever the step; "
               "also at n = 12, 16, 24. With max_its = 100, max_backtracks = 20 it converges, "
               "but to an inverted state (det F = -0.50 at element vertices, d = 1 on 40 % of "
               "the vertices; P22, psi_el NaN)"),
@@ -332,9 +333,17 @@ def test_stopped_run_message_has_residual_history(tmp_path):
         f"{v:.3g}" for v in last) + f"] ({len(rec['cause_history'])} iterates)"
     assert lines[-1].endswith("mechanics: " + shown), (lines[-1], shown)
     assert "a smaller dt does not help" in msg
-    assert "failing: mechanics (Newton line search)" in msg
-    remedy = next(ln for ln in msg.splitlines() if ln.startswith("Remedy:"))
-    assert "eps0" in remedy and "k_res" in remedy and "smaller dt" not in remedy, remedy
+    # retries fail in the mechanics line search (the last one or others, listed as "Also
+    # failed"): its remedy names eps0 and k_res, and no remedy suggests a smaller dt
+    assert "failing: mechanics (Newton" in msg
+    lines = msg.splitlines()
+    remedies = [ln for ln in lines if ln.startswith(("Remedy:", "Also failed ("))]
+    if "failing: mechanics (Newton line search)" in msg:
+        line_search = next(ln for ln in lines if ln.startswith("Remedy:"))
+    else:
+        line_search = next(ln for ln in lines if ln.startswith("Also failed (Newton line"))
+    assert "eps0" in line_search and "k_res" in line_search, line_search
+    assert not any("smaller dt" in ln for ln in remedies), remedies
     # the first retry is the damage-increment control redoing a step: no failure, no remedy
     assert "Also failed (damage-increment control" not in msg, msg
 
