@@ -1,0 +1,79 @@
+"""Newton tolerance and substep predictor of the cases, at fixed steps (``case1-solver``).
+
+With every step and substep fixed (mechanics/damage steps ``dt``, (T, phi) substeps
+``substep``), the only difference between configurations is where Newton stops and where it
+starts: the error against a run with rtol = xtol = 1e-9 and no predictor (same steps) is the
+solver's error alone, separate from the time and mesh errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: (n, end_time, dt, substep): 32^2 to 2 s (the phase where d grows), --quick 24^2 to 1 s
+SETUP = {False: (32, 2.0, 0.05, 0.01), True: (24, 1.0, 0.05, 0.01)}
+_REFERENCE: dict = {}
+
+
+def configs(quick: bool):
+    n, end, dt, sub = SETUP[quick]
+    base = dict(n=n, end_time=end, dt=dt, substep=sub)
+    key = (n, end, dt, sub)
+    if key not in _REFERENCE:  # made here, before the timed runs
+        _REFERENCE[key] = _lines(*key, rtol=1e-9, predictor=False, reference=True)
+    return [(f"rtol={tol:g}{' +predictor' if pred else ''}",
+             dict(base, rtol=tol, predictor=pred))
+            for tol in (1e-6, 1e-5, 1e-4, 1e-3) for pred in (False, True)]
+
+
+def _lines(n, end_time, dt, substep, rtol, predictor, reference=False):
+    """Fields on the line X2 = L_R/2 at the end, steps, substeps, Newton iterations per
+    block; ``reference``: full Newton (a fresh tangent every iteration), whose quadratic
+    convergence keeps every substep under the substep control's 8 iterations."""
+    from ngcryo import Simulation
+    from ngcryo.cases import L_R, case1
+
+    scene = case1(n=n, dt=dt, end_time=end_time).scene
+    tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
+    newton = dataclasses.replace(scene.newton, **tight)
+    by_field = {k: dataclasses.replace(v, **tight) for k, v in scene.newton_by_field.items()}
+    scene = dataclasses.replace(
+        scene, substep=substep, newton=newton, newton_by_field=by_field,
+        time_step=dataclasses.replace(scene.time_step, target_change={},
+                                      predictor=predictor, adapt_substeps=False))
+    sim = Simulation(scene)
+    its = {}
+    steps = substeps = 0
+    for info in sim.steps():
+        steps += 1
+        substeps += info.report.substeps
+        for block, k in info.report.newton_iterations.items():
+            its[block] = its.get(block, 0) + k
+    xs = np.linspace(0.0, L_R, 201)
+    points = sim.mesh(xs, 0.5 * L_R + 0 * xs)
+    return ({s: np.asarray(sim.quantity(s)(points)).ravel() for s in ("d", "T", "phi")},
+            (steps, substeps), its)
+
+
+def run(n, end_time, dt, substep, rtol, predictor) -> dict:
+    """Errors of d, T, phi on the line X2 = L_R/2 against the rtol = 1e-9 run."""
+    ref, (ref_steps, ref_substeps), _ = _REFERENCE[(n, end_time, dt, substep)]
+    lines, (steps, substeps), its = _lines(n, end_time, dt, substep, rtol, predictor)
+    if (steps, substeps) != (ref_steps, ref_substeps):
+        raise RuntimeError(f"case1-solver: {steps} steps and {substeps} substeps, the "
+                           f"reference {ref_steps} and {ref_substeps}: not the same steps")
+    d_err = float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max())
+    return {"error": d_err, "steps": steps, "substeps": substeps,
+            "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
+            "phi_error": float(np.max(np.abs(lines["phi"] - ref["phi"]))),
+            "d_max": float(lines["d"].max()),
+            **{f"its_{k.split('+')[0]}": v for k, v in its.items()}}
+
+
+DESCRIPTION = ("Case I, fixed steps (dt 0.05 s, (T, phi) substeps 0.01 s; 32^2 to 2 s, "
+               "--quick 24^2 to 1 s): Newton rtol = xtol of every block and the substep "
+               "predictor; error = max |d - d_ref| / max d_ref on the line X2 = L_R/2 "
+               "against rtol = 1e-9 without predictor on the same steps (the solver's error "
+               "alone)")
