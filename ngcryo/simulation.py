@@ -278,13 +278,13 @@ class Simulation:
 
     def _solve_step(self, dt: float, force: bool) -> StepReport:
         t_end = self.t + dt
-        # each step starts from a fresh tangent: the iterates (and the substep sizes that
-        # follow from Newton counts) then depend only on the state at the step's start, so
-        # a resumed run repeats the uninterrupted one (to round-off: the direct solvers'
-        # symbolic analysis is reused across steps); factorizations are still reused
-        # within the step (modified Newton across iterations and staggered passes)
-        for block in self.blocks:
-            block.refresh_tangent()
+        # modified Newton across steps: a block keeps its last factorization while its steps
+        # decrease the residual (mechanics: 71 % fewer factorizations for 17 % more
+        # iterations, Case I 24^2, 3 s). The substepped (T, phi) block instead starts every
+        # substep from a fresh tangent, because its substep sizes follow from its Newton
+        # counts (see _substeps): they then depend only on the state at the step's start, so
+        # a resumed run takes the same substeps; the quasi-static blocks' iterates agree
+        # with the uninterrupted run to the Newton and staggered tolerances
         sub = None
         if self.scene.substep is not None:
             sub = self._substeps(self.t, t_end)
@@ -378,6 +378,7 @@ class Simulation:
         self.store.restore()
         for block in self.blocks:
             block.forget_inputs()
+            block.refresh_tangent()  # the kept tangent may be of a diverged iterate
         if "damage" in self.fields:
             self.fields["damage"].restore_history()
 

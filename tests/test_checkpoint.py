@@ -8,7 +8,8 @@ the same matrix from two factorizations (two uninterrupted runs already differ b
 relative in u, p, d). With ``reuse_factorization=False`` the resumed run agrees with the
 uninterrupted one to that round-off (asserted: 1e-10 of each field's max); with the default
 modified Newton the resumed run refactorizes where the uninterrupted one takes chord steps,
-so they agree to the Newton tolerance (asserted: 1e-7 of each field's max).
+so they agree to the Newton tolerance (asserted: 1e-7 of each field's max at rtol 1e-9;
+CLI runs with the cases' rtol 1e-4: ``CLI_TOL``).
 """
 
 from __future__ import annotations
@@ -38,9 +39,12 @@ ROOT = Path(__file__).resolve().parents[1]
 def _scene(end_time=0.06, reuse=True, **overrides):
     scene = make_case("case1", mesh_size=N, dt=DT, end_time=end_time, **(
         {"overrides": overrides} if overrides else {})).scene
-    # tight Newton (not the cases' 1e-6): the comparison is then at round-off level
-    scene.newton = dataclasses.replace(scene.newton, reuse_factorization=reuse, rtol=1e-9,
-                                       xtol=1e-9)
+    # tight Newton in every block (not the cases' 1e-4): the comparison is then at
+    # round-off level
+    tight = dict(reuse_factorization=reuse, rtol=1e-9, xtol=1e-9)
+    scene.newton = dataclasses.replace(scene.newton, **tight)
+    scene.newton_by_field = {k: dataclasses.replace(v, **tight)
+                             for k, v in scene.newton_by_field.items()}
     scene.time_step = TimeStepOptions()  # fixed steps of DT (no damage-increment control)
     return scene
 
@@ -220,9 +224,12 @@ def _state_arrays(out) -> dict:
         return {k: data[k] for k in data.files if k.startswith(("gf/", "H"))}
 
 
-#: CLI runs (the cases' Newton rtol 1e-6): every step starts from a fresh tangent
-#: (Simulation._solve_step), so a resumed run repeats the uninterrupted one's iterates
-CLI_TOL = 1e-7
+#: CLI runs (the cases' Newton rtol 1e-4): the quasi-static blocks keep their factorization
+#: across steps (Simulation._solve_step), so after a resume they refactorize where the
+#: uninterrupted run takes chord steps; both runs' fields are within the solver error of the
+#: exactly solved steps -- at most 9e-7 of max d on the same steps (benchmarks/RESULTS.md,
+#: "case1-solver", rtol 1e-4) -- so they agree to twice that
+CLI_TOL = 2e-6
 
 
 def _compare_runs(a, b, tol=1e-7):
