@@ -1,6 +1,7 @@
 """Work-precision benchmarks: error against an independent truth versus wall time.
 
     python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
+    python -m benchmarks run sent|case4 [--quick] [--repeats 3]   (benchmarks/validations.py)
     python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
                                            [--large-repeats 1] [--fixed-dt S]
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
@@ -27,6 +28,8 @@ import sys
 import time
 from datetime import date
 from pathlib import Path
+
+from . import validations
 
 HERE = Path(__file__).resolve().parent
 
@@ -109,6 +112,9 @@ BENCHMARKS = {
                "front position at tau = 1 vs the Neumann solution (paper 4.3), M = 1e-6; "
                "the error includes the diffuse-interface model error (~0.6 %), so the "
                "curve flattens there"),
+    "sent": (validations.sent_configs, validations.sent_run, validations.SENT_DESCRIPTION),
+    "case4": (validations.case4_configs, validations.case4_run,
+              validations.CASE4_DESCRIPTION),
 }
 
 
