@@ -1,9 +1,15 @@
-"""Newton tolerance and substep predictor of the cases, at fixed steps (``case1-solver``).
+"""Solver settings of the cases: Newton tolerance and predictor (``case1-solver``), and the
+largest (T, phi) substep (``case1-substep``).
 
-With every step and substep fixed (mechanics/damage steps ``dt``, (T, phi) substeps
-``substep``), the only difference between configurations is where Newton stops and where it
-starts: the error against a run with rtol = xtol = 1e-9 and no predictor (same steps) is the
-solver's error alone, separate from the time and mesh errors.
+``case1-solver``: with every step and substep fixed (mechanics/damage steps ``dt``, (T, phi)
+substeps ``substep``, ``adapt_substeps=False``), the only difference between configurations
+is where Newton stops and where it starts: the error against a full-Newton run with
+rtol = xtol = 1e-9 and no predictor (same steps) is the solver's error alone, separate from
+the time and mesh errors.
+
+``case1-substep``: the cases' own step control with another largest substep
+(``THERMAL_SUBSTEP`` = 0.02 s by default) against a run with substeps of at most 0.0025 s:
+the time error of the (T, phi) block and what it costs.
 """
 
 from __future__ import annotations
@@ -28,21 +34,26 @@ def configs(quick: bool):
             for tol in (1e-6, 1e-5, 1e-4, 1e-3) for pred in (False, True)]
 
 
-def _lines(n, end_time, dt, substep, rtol, predictor, reference=False):
-    """Fields on the line X2 = L_R/2 at the end, steps, substeps, Newton iterations per
-    block; ``reference``: full Newton (a fresh tangent every iteration), whose quadratic
-    convergence keeps every substep under the substep control's 8 iterations."""
+def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False):
+    """Fields on the line X2 = L_R/2 at the end, (steps, substeps), Newton iterations per
+    block. ``rtol`` given: fixed steps, that Newton tolerance, ``reference``: full Newton (a
+    fresh tangent every iteration); None: the case's solver and step control (largest step
+    ``dt``, None: the case's), only the largest substep changed."""
     from ngcryo import Simulation
     from ngcryo.cases import L_R, case1
 
     scene = case1(n=n, dt=dt, end_time=end_time).scene
-    tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
-    newton = dataclasses.replace(scene.newton, **tight)
-    by_field = {k: dataclasses.replace(v, **tight) for k, v in scene.newton_by_field.items()}
-    scene = dataclasses.replace(
-        scene, substep=substep, newton=newton, newton_by_field=by_field,
-        time_step=dataclasses.replace(scene.time_step, target_change={},
-                                      predictor=predictor, adapt_substeps=False))
+    if rtol is None:
+        scene = dataclasses.replace(scene, substep=substep)
+    else:
+        tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
+        newton = dataclasses.replace(scene.newton, **tight)
+        by_field = {k: dataclasses.replace(v, **tight)
+                    for k, v in scene.newton_by_field.items()}
+        scene = dataclasses.replace(
+            scene, substep=substep, newton=newton, newton_by_field=by_field,
+            time_step=dataclasses.replace(scene.time_step, target_change={},
+                                          predictor=predictor, adapt_substeps=False))
     sim = Simulation(scene)
     its = {}
     steps = substeps = 0
@@ -77,3 +88,35 @@ DESCRIPTION = ("Case I, fixed steps (dt 0.05 s, (T, phi) substeps 0.01 s; 32^2 t
                "predictor; error = max |d - d_ref| / max d_ref on the line X2 = L_R/2 "
                "against rtol = 1e-9 without predictor on the same steps (the solver's error "
                "alone)")
+
+
+#: (n, end_time): --quick 24^2 to 3 s, else 40^2 to 3 s; reference substeps <= 0.0025 s
+SUBSTEP_SETUP = {False: (40, 3.0), True: (24, 3.0)}
+SUBSTEP_REFERENCE = 0.0025
+
+
+def substep_configs(quick: bool):
+    n, end = SUBSTEP_SETUP[quick]
+    key = ("substep", n, end)
+    if key not in _REFERENCE:
+        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE)
+    return [(f"substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
+             dict(n=n, end_time=end, substep=h)) for h in (0.01, 0.02, 0.04, 0.08)]
+
+
+def substep_run(n, end_time, substep) -> dict:
+    """Errors of d, T, phi on the line X2 = L_R/2 against substeps <= 0.0025 s."""
+    ref, _, _ = _REFERENCE[("substep", n, end_time)]
+    lines, (steps, substeps), its = _lines(n, end_time, None, substep)
+    return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
+            "steps": steps, "substeps": substeps,
+            "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
+            "phi_error": float(np.max(np.abs(lines["phi"] - ref["phi"]))),
+            "d_max": float(lines["d"].max()), "d_max_reference": float(ref["d"].max()),
+            "its_thermal": its.get("thermal+freezing", 0)}
+
+
+SUBSTEP_DESCRIPTION = ("Case I with the cases' step control and another largest (T, phi) "
+                       "substep (--quick 24^2, else 40^2, to 3 s): error = max |d - d_ref| / "
+                       "max d_ref on the line X2 = L_R/2 against substeps <= 0.0025 s; "
+                       "T_error_K and phi_error measure the front")
