@@ -53,6 +53,9 @@ def _case1_configs(quick: bool):
     """Time-stepping strategies for Case I on one mesh (the error is the time error)."""
     n, end = (24, 2.0) if quick else (40, 3.0)
     base = dict(n=n, end_time=end)
+    if (n, end) not in _CASE1_REFERENCE:  # made here, before the timed runs
+        _CASE1_REFERENCE[(n, end)] = _case1_profile(_case1_scene(n, end, "single",
+                                                                 dt=0.0025))[0]
     return [("single rate dt=0.01", dict(base, mode="single", dt=0.01)),
             ("multirate fixed step 0.05", dict(base, mode="fixed", dt=0.05)),
             ("multirate d-target 0.005 (default)", dict(base, mode="target", target=0.005)),
@@ -93,11 +96,7 @@ def _case1_run(n, end_time, mode, dt=0.25, target=0.005):
     """Max d on the line X2 = L_R/2 vs a single-rate run with dt = 0.0025 s (same mesh)."""
     import numpy as np
 
-    key = (n, end_time)
-    if key not in _CASE1_REFERENCE:  # computed once per benchmark run, not timed
-        _CASE1_REFERENCE[key] = _case1_profile(_case1_scene(n, end_time, "single",
-                                                            dt=0.0025))[0]
-    ref = _CASE1_REFERENCE[key]
+    ref = _CASE1_REFERENCE[(n, end_time)]  # made by _case1_configs, not timed
     d, steps = _case1_profile(_case1_scene(n, end_time, mode, dt, target))
     return {"error": abs(d.max() / ref.max() - 1.0), "steps": steps,
             "profile_error": float(np.max(np.abs(d - ref)) / ref.max()),
