@@ -184,8 +184,14 @@ class Block:
         report = newton_solve(self.a, self.gf, self.freedofs, self.ranges, scales,
                               self.inverse, self.options, self.dirichlet_target(t), self.name,
                               None if first_pass else self.reference_norms, self.solver_cache)
-        if first_pass:
-            self.reference_norms = report.residuals[0]
+        # later passes of the step converge relative to the largest residual per symbol
+        # that this block has had in the step (not to their own, smaller first residual:
+        # a pass that only follows a small change of d need not reduce it 1/rtol-fold)
+        largest = [max(column) for column in zip(*report.residuals)]
+        if first_pass or self.reference_norms is None:
+            self.reference_norms = largest
+        else:
+            self.reference_norms = [max(a, b) for a, b in zip(self.reference_norms, largest)]
         self.unload()
         for f in self.fields:
             f.after_solve(self.store, self.ctx)
