@@ -112,7 +112,7 @@ ROWS = [
         expect=_expect_fixed,
         xfail="stops at step 1 (t = 0): the mechanics Newton fails at every dt down to "
               "dt_min = dt/1024 (11 retries: line search after 8 halvings, the iteration "
-              "limit, or inverted elements; first residual per unknown u ~7, p 2e-9): the "
+              "limit, or inverted elements; first residual per unknown u 7-9, p 2e-9): the "
               "initial frozen layer's eps0 acts whatever the step; "
               "also at n = 12, 16, 24. With max_its = 100, max_backtracks = 20 it converges, "
               "but to an inverted state (det F = -0.50 at element vertices, d = 1 on 40 % of "
@@ -329,8 +329,10 @@ def test_stopped_run_message_has_residual_history(tmp_path):
     lines = [ln for ln in msg.splitlines() if ln.startswith("  dt = ")]
     assert len(lines) == retries >= 2, msg
     first, last = rec["cause_history"][0], rec["cause_history"][-1]
-    shown = "[" + ", ".join(f"{v:.3g}" for v in first) + "] -> [" + ", ".join(
-        f"{v:.3g}" for v in last) + f"] ({len(rec['cause_history'])} iterates)"
+    n = len(rec["cause_history"])
+    first_shown = "[" + ", ".join(f"{v:.3g}" for v in first) + "]"
+    shown = (f"{first_shown} (1 iterate)" if n == 1 else  # failed at its first iterate
+             first_shown + " -> [" + ", ".join(f"{v:.3g}" for v in last) + f"] ({n} iterates)")
     assert lines[-1].endswith("mechanics: " + shown), (lines[-1], shown)
     assert "a smaller dt does not help" in msg
     # retries fail in the mechanics line search (the last one or others, listed as "Also
