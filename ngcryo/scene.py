@@ -20,6 +20,7 @@ import numpy as np
 
 from .parameters import Material
 from .solvers.newton import NewtonOptions
+from .solvers.options_check import require_bool
 from .solvers.staggered import StaggeredOptions
 
 __all__ = ["PHYSICS", "OUTPUTS", "DisplacementBC", "Pin", "TimeStepOptions", "Scene",
@@ -146,9 +147,7 @@ class TimeStepOptions:
             raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be None or a "
                              "finite number > 0")
         for name in ("predictor", "adapt_substeps"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"TimeStepOptions.{name} = {getattr(self, name)!r}: must be "
-                                 "True or False")
+            require_bool(self, name)
         if not isinstance(self.target_change, Mapping):
             raise ValueError(f"TimeStepOptions.target_change = {self.target_change!r}: must "
                              "be a dict {symbol: target}, e.g. {'d': 0.005}")

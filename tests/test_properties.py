@@ -192,8 +192,8 @@ TIME_STEP_RULES = {
     "target_change": lambda v: isinstance(v, dict) and all(
         k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
         for k, t in v.items()),
-    "predictor": lambda v: isinstance(v, (bool, np.bool_)),
-    "adapt_substeps": lambda v: isinstance(v, (bool, np.bool_)),
+    "predictor": lambda v: isinstance(v, bool),
+    "adapt_substeps": lambda v: isinstance(v, bool),
 }
 NEWTON_RULES = {
     "max_its": _int_at_least(1), "rtol": _open01, "xtol": _open01,

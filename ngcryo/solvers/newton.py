@@ -84,9 +84,9 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         scales: typical magnitude per symbol (for the increment test).
         inverse: direct solver name (``sparsecholesky``, ``pardiso``, ``umfpack``).
         dirichlet_target: numpy array with the wanted values on the non-free dofs, or None.
-        reference_norms: residual norms per symbol that count as "the first residual" (e.g.
-            from the first staggered pass of this step); a residual already ``rtol`` below
-            them is accepted without any factorization.
+        reference_norms: residual norms per symbol that count as "the first residual" (the
+            block's largest so far in this step, from the earlier staggered passes); a
+            residual already ``rtol`` below them is accepted without any factorization.
         cache: dict kept by the caller between solves; the direct solver's ordering and
             symbolic factorization are made once and reused (``Inverse.Update()``).
             ``cache["stale"] = True`` makes the first iteration refactorize (the kept
