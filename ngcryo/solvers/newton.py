@@ -62,12 +62,22 @@ class NewtonReport:
     residuals: list = field(default_factory=list)
 
 
-def _norms(vec_np, free_index):
-    """Euclidean norm of the free entries of each symbol (``free_index``: one index array
-    per symbol)."""
+def _norm_selectors(free, ranges):
+    """Per symbol, what :func:`_norms` reads: its slice of the dof vector, and a 0/1 mask of
+    its free entries unless all are free (a slice is a view: no copy)."""
     out = []
-    for idx in free_index:
-        v = vec_np[idx]
+    for rg in ranges:
+        f = free[rg]
+        out.append((rg, None if f.all() else f.astype(float)))
+    return out
+
+
+def _norms(vec_np, selectors):
+    """Euclidean norm of the free entries of each symbol (``selectors``: from
+    :func:`_norm_selectors`). 4 ms -> 1 ms per symbol at 362k dofs against fancy indexing."""
+    out = []
+    for rg, mask in selectors:
+        v = vec_np[rg] if mask is None else vec_np[rg] * mask
         out.append(math.sqrt(float(np.dot(v, v))))
     return out
 
@@ -104,11 +114,11 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         free = np.array(list(freedofs), dtype=bool)
         if cache is not None:
             cache["free"] = free
-    free_index = cache.get("free_index") if cache is not None else None
-    if free_index is None:
-        free_index = [np.flatnonzero(free[r]) + r.start for r in ranges]
+    selectors = cache.get("norm_selectors") if cache is not None else None
+    if selectors is None:
+        selectors = _norm_selectors(free, ranges)
         if cache is not None:
-            cache["free_index"] = free_index
+            cache["norm_selectors"] = selectors
     report = NewtonReport()
 
     if dirichlet_target is not None:
@@ -128,7 +138,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     fresh_needed = stale or not (reuse and cache.get("inverse") is not None)
     for it in range(options.max_its):
         rn = r.FV().NumPy()
-        norms = _norms(rn, free_index)
+        norms = _norms(rn, selectors)
         report.residuals.append(norms)
         if not all(math.isfinite(n) for n in norms):
             raise ConvergenceError(f"Newton ({name}): non-finite residual at iteration {it}: "
@@ -183,7 +193,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         for _ in range(options.max_backtracks if fresh else 1):
             w_trial.data = w + alpha * du
             a.Apply(w_trial, r)
-            trial_norms = _norms(r.FV().NumPy(), free_index)
+            trial_norms = _norms(r.FV().NumPy(), selectors)
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
@@ -239,12 +249,35 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
 UPDATABLE = ("sparsecholesky", "pardiso")
 
 
+#: flags of a new factorization, per direct solver. pardiso (NGSolve's MKL wrapper): nested
+#: dissection (METIS) instead of minimum degree, and no iterative refinement of each solve
+#: (the wrapper's default is up to 16 steps). (T, phi) tangent at 200^2, 80,802 dofs:
+#: factor fill 17.7M -> 12.4M, Update 0.21 -> 0.15 s, solve 0.127 -> 0.019 s, residual
+#: 7e-13 (Newton corrects any solve error anyway); tests/test_newton.py checks the solve
+INVERSE_FLAGS = {"pardiso": {"ordering": "metis", "refinement": 0}}
+
+
+def _new_inverse(mat, freedofs, inverse: str):
+    flags = INVERSE_FLAGS.get(inverse)
+    if not flags:
+        return mat.Inverse(freedofs, inverse=inverse)
+    from pyngcore import Flags
+
+    f = Flags()
+    for key, value in flags.items():
+        f.Set(key, value)
+    try:
+        return mat.Inverse(freedofs, inverse=inverse, flags=f)
+    except TypeError:  # NGSolve before Inverse(..., flags=): the wrapper's defaults
+        return mat.Inverse(freedofs, inverse=inverse)
+
+
 def _factorize(a, w, freedofs, inverse: str, cache):
     """Assemble the tangent at w and factorize it (reusing the symbolic step if cached)."""
     a.AssembleLinearization(w)
     inv = cache.get("inverse") if cache is not None and inverse in UPDATABLE else None
     if inv is None:
-        inv = a.mat.Inverse(freedofs, inverse=inverse)
+        inv = _new_inverse(a.mat, freedofs, inverse)
     else:
         inv.Update()
     if cache is not None:
