@@ -7,6 +7,7 @@
                                            [--large-repeats 1] [--fixed-dt S]
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
                                           [--timeout 1200] [--no-fallback]
+    python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
@@ -138,8 +139,19 @@ def _case4_memory(args, out: Path, cmd: str) -> int:
     return 0
 
 
-#: cost-against-size benchmarks (benchmarks/scaling.py): their own runner and table
-SCALING = {"case1-scaling": _case1_scaling, "case4-memory": _case4_memory}
+def _linear_solvers(args, out: Path, cmd: str) -> int:
+    from .linear_solvers import run_linear_solvers
+
+    sizes = [int(v) for v in (args.sizes if args.sizes != SIZES_DEFAULT else "200").split(",")]
+    run_linear_solvers(sizes, args.repeats, out, cmd)
+    return 0
+
+
+#: cost-against-size benchmarks (benchmarks/scaling.py, benchmarks/linear_solvers.py): their
+#: own runner and table
+SCALING = {"case1-scaling": _case1_scaling, "case4-memory": _case4_memory,
+           "linear-solvers": _linear_solvers}
+SIZES_DEFAULT = "50,100,200"
 
 
 def run(name: str, quick: bool, repeats: int, out: Path) -> list[dict]:
@@ -218,8 +230,9 @@ def main(argv=None) -> int:
     r.add_argument("--quick", action="store_true")
     r.add_argument("--repeats", type=int, default=3)
     r.add_argument("--out", default=str(HERE / "results"))
-    g = r.add_argument_group("case1-scaling / case4-memory")
-    g.add_argument("--sizes", default="50,100,200", help="case1-scaling: cells per side")
+    g = r.add_argument_group("case1-scaling / case4-memory / linear-solvers")
+    g.add_argument("--sizes", default=SIZES_DEFAULT,
+                   help="case1-scaling: cells per side (linear-solvers: default 200)")
     g.add_argument("--end-time", type=float, default=0.3, help="case1-scaling: simulated s")
     g.add_argument("--fixed-dt", type=float, default=0.0,
                    help="case1-scaling: fixed steps and substeps of this size [s] instead "

@@ -1,0 +1,124 @@
+"""Direct solvers for Case I's tangents: factorization, refactorization and solve times.
+
+    python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
+
+After one step of Case I at N x N (so that the tangents are those of a running case), the
+(T, phi) and mechanics tangents are assembled once and factorized by every configuration
+below, in one process: the first factorization (ordering + symbolic + numeric), the
+refactorization of the same matrix in place (``Update()``, what Newton does after the first
+solve) and one solve, each the median of ``--repeats`` runs, with the relative residual of
+the solve ``|A x - b| / |b|`` on the free dofs (b = 1) and pardiso's factor size. The
+``ngcryo`` row is what :mod:`ngcryo.solvers.newton` uses (``INVERSE_FLAGS``).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+#: (block symbol, label, inverse, flags); flags None: the wrapper's defaults
+CONFIGS = [
+    ("T", "pardiso, wrapper defaults (minimum degree, <= 16 refinement steps)", "pardiso", {}),
+    ("T", "pardiso, METIS", "pardiso", {"ordering": "metis"}),
+    ("T", "pardiso, no refinement", "pardiso", {"refinement": 0}),
+    ("T", "ngcryo: pardiso, METIS, no refinement", "pardiso", None),
+    ("T", "umfpack", "umfpack", {}),
+    ("u", "ngcryo: sparsecholesky", "sparsecholesky", None),
+    ("u", "pardiso symmetric indefinite, METIS, no refinement", "pardiso",
+     {"ordering": "metis", "refinement": 0, "symmetric": 1}),
+]
+
+
+def _flags(inverse, flags):
+    from pyngcore import Flags
+
+    from ngcryo.solvers.newton import INVERSE_FLAGS
+
+    f = Flags()
+    for key, value in (INVERSE_FLAGS.get(inverse, {}) if flags is None else flags).items():
+        f.Set(key, value)
+    return f
+
+
+def _median_time(func, repeats):
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        func()
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def measure(n: int, repeats: int) -> list[dict]:
+    from ngsolve import TaskManager
+
+    from ngcryo import Simulation
+    from ngcryo.cases import case1
+
+    sim = Simulation(case1(n=n).scene)
+    next(sim.steps())
+    rows = []
+    with TaskManager():  # as the cases run at this size (Simulation._threaded)
+        for symbol, label, inverse, flags in CONFIGS:
+            block = next(b for b in sim.blocks if symbol in b.symbols)
+            block.a.AssembleLinearization(block.gf.vec)
+            mat, free = block.a.mat, block.freedofs
+            b = block.gf.vec.CreateVector()
+            b[:] = 1.0
+            x = b.CreateVector()
+            res = b.CreateVector()
+            holder = {}
+
+            def first():
+                holder["inv"] = mat.Inverse(free, inverse=inverse,
+                                            flags=_flags(inverse, flags))
+
+            def solve():
+                x.data = holder["inv"] * b
+
+            t_first = _median_time(first, min(repeats, 3))
+            t_update = _median_time(lambda: holder["inv"].Update(), repeats)
+            t_solve = _median_time(solve, repeats)
+            res.data = mat * x
+            res.data -= b
+            mask = np.array(list(free), dtype=bool)
+            rel = float(np.linalg.norm(np.asarray(res.FV())[mask])
+                        / np.linalg.norm(np.asarray(b.FV())[mask]))
+            params = getattr(holder["inv"], "_params", None)
+            rows.append({"block": block.name, "ndof": block.fes.ndof, "config": label,
+                         "first_s": t_first, "update_s": t_update, "solve_s": t_solve,
+                         "residual": rel,
+                         "factor_nnz": int(params[17]) if params is not None else None})
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def run_linear_solvers(sizes, repeats: int, out: Path, cmd: str) -> list[dict]:
+    from ngcryo.validation.report import write_csv
+
+    from .scaling import _append, _machine
+
+    rows = [dict(r, n=n) for n in sizes for r in measure(n, repeats)]
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "linear-solvers.csv", {k: [r[k] for r in rows] for k in rows[0]})
+    lines = [f"\n## linear-solvers ({date.today().isoformat()})\n",
+             "Case I after its first step: the (T, phi) and mechanics tangents factorized by "
+             "each direct solver configuration in one process (TaskManager on); first "
+             "factorization, `Update()` (refactorization in place) and one solve, medians; "
+             "residual = |A x - b| / |b| on the free dofs for b = 1.\n",
+             f"Command: `{cmd}`; machine: {_machine()}; medians of {repeats} runs "
+             "(first factorization: of min(repeats, 3)).\n",
+             "| N | block (dofs) | configuration | first [s] | Update [s] | solve [s] | "
+             "residual | factor nnz |", "| --- " * 8 + "|"]
+    for r in rows:
+        nnz = f"{r['factor_nnz']:,}" if r["factor_nnz"] is not None else ""
+        lines.append(f"| {r['n']} | {r['block']} ({r['ndof']:,}) | {r['config']} | "
+                     f"{r['first_s']:.3f} | {r['update_s']:.3f} | {r['solve_s']:.4f} | "
+                     f"{r['residual']:.1e} | {nnz} |")
+    _append(lines)
+    return rows
