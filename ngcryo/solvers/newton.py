@@ -252,8 +252,8 @@ UPDATABLE = ("sparsecholesky", "pardiso")
 #: flags of a new factorization, per direct solver. pardiso (NGSolve's MKL wrapper): nested
 #: dissection (METIS) instead of minimum degree, and no iterative refinement of each solve
 #: (the wrapper's default is up to 16 steps). (T, phi) tangent at 200^2, 80,802 dofs:
-#: factor fill 17.7M -> 12.4M, Update 0.21 -> 0.15 s, solve 0.127 -> 0.019 s, residual
-#: 7e-13 (Newton corrects any solve error anyway); tests/test_newton.py checks the solve
+#: factor fill 17.7M -> 12.4M, Update 0.158 -> 0.102 s, solve 0.067 -> 0.011 s, residual
+#: 2.4e-14 (benchmarks/RESULTS.md, "linear-solvers"); tests/test_newton.py checks the solve
 INVERSE_FLAGS = {"pardiso": {"ordering": "metis", "refinement": 0}}
 
 
