@@ -3,6 +3,7 @@
 * ``Inverse.Update()`` (symbolic analysis reused) solves the *re-assembled* tangent exactly,
   for both direct solvers that use it (sparsecholesky, pardiso): the residual of the solve
   is round-off, while the stale factorization's is not.
+* The residual norms per symbol are those of its free entries.
 * Modified Newton (a kept factorization's step taken while it decreases the residual) and the
   (T, phi) substep predictor change the iterates, not the solution: on the same steps the
   fields agree with full Newton from the last substep to the Newton tolerance.
@@ -20,7 +21,7 @@ from ngsolve.meshes import MakeStructured2DMesh
 from ngcryo import Simulation
 from ngcryo.cases import case1
 from ngcryo.solvers.block import available_inverse
-from ngcryo.solvers.newton import UPDATABLE, _factorize
+from ngcryo.solvers.newton import UPDATABLE, _factorize, _norm_selectors, _norms
 
 
 def _nonlinear_form(symmetric: bool):
@@ -64,6 +65,21 @@ def test_update_refactorizes_the_reassembled_tangent(solver):
     updated = _factorize(a, gf.vec, V.FreeDofs(), solver, cache)
     assert updated is first  # the same object, refactorized in place
     assert stale > 1e-2 and residual(updated) < 1e-11, (stale, residual(updated))
+
+
+def test_residual_norms_are_those_of_the_free_entries():
+    """The per-symbol norms (slices and 0/1 masks) equal the norms of each symbol's free
+    entries taken one by one; a fully free symbol and one with fixed entries (whose residual
+    is large, as at Dirichlet dofs) both."""
+    rng = np.random.default_rng(1)
+    ranges = [slice(0, 7), slice(7, 20)]
+    free = np.ones(20, dtype=bool)
+    free[[8, 11, 19]] = False
+    vec = rng.standard_normal(20)
+    vec[~free] = 1e8
+    expected = [float(np.sqrt(sum(vec[i] ** 2 for i in range(r.start, r.stop) if free[i])))
+                for r in ranges]
+    assert _norms(vec, _norm_selectors(free, ranges)) == pytest.approx(expected, rel=1e-14)
 
 
 def _case1_lines(predictor: bool, full_newton: bool = False):
