@@ -8,7 +8,7 @@ below, in one process: the first factorization (ordering + symbolic + numeric), 
 refactorization of the same matrix in place (``Update()``, what Newton does after the first
 solve) and one solve, each the median of ``--repeats`` runs, with the relative residual of
 the solve ``|A x - b| / |b|`` on the free dofs (b = 1) and pardiso's factor size. The
-``ngcryo`` row is what :mod:`ngcryo.solvers.newton` uses (``INVERSE_FLAGS``).
+``ngcryo`` rows are what the blocks use (``Block.inverse``, ``newton.DIRECT_SOLVERS``).
 """
 
 from __future__ import annotations
@@ -21,28 +21,32 @@ from pathlib import Path
 
 import numpy as np
 
-#: (block symbol, label, inverse, flags); flags None: the wrapper's defaults
+#: (block symbol, label, NGSolve inverse, flags); inverse None: the block's own solver
+#: (what ngcryo uses, ``newton.DIRECT_SOLVERS``)
 CONFIGS = [
     ("T", "pardiso, wrapper defaults (minimum degree, <= 16 refinement steps)", "pardiso", {}),
     ("T", "pardiso, METIS", "pardiso", {"ordering": "metis"}),
     ("T", "pardiso, no refinement", "pardiso", {"refinement": 0}),
-    ("T", "ngcryo: pardiso, METIS, no refinement", "pardiso", None),
     ("T", "umfpack", "umfpack", {}),
-    ("u", "ngcryo: sparsecholesky", "sparsecholesky", None),
-    ("u", "pardiso symmetric indefinite, METIS, no refinement", "pardiso",
-     {"ordering": "metis", "refinement": 0, "symmetric": 1}),
+    ("T", "ngcryo", None, None),
+    ("u", "sparsecholesky", "sparsecholesky", {}),
+    ("u", "ngcryo", None, None),
+    ("d", "sparsecholesky", "sparsecholesky", {}),
+    ("d", "ngcryo", None, None),
 ]
 
 
-def _flags(inverse, flags):
+def _inverse(block, inverse, flags):
     from pyngcore import Flags
 
-    from ngcryo.solvers.newton import INVERSE_FLAGS
+    from ngcryo.solvers.newton import _new_inverse
 
+    if inverse is None:
+        return _new_inverse(block.a.mat, block.freedofs, block.inverse)
     f = Flags()
-    for key, value in (INVERSE_FLAGS.get(inverse, {}) if flags is None else flags).items():
+    for key, value in flags.items():
         f.Set(key, value)
-    return f
+    return block.a.mat.Inverse(block.freedofs, inverse=inverse, flags=f)
 
 
 def _median_time(func, repeats):
@@ -59,6 +63,7 @@ def measure(n: int, repeats: int) -> list[dict]:
 
     from ngcryo import Simulation
     from ngcryo.cases import case1
+    from ngcryo.solvers.newton import DIRECT_SOLVERS
 
     sim = Simulation(case1(n=n).scene)
     next(sim.steps())
@@ -75,8 +80,7 @@ def measure(n: int, repeats: int) -> list[dict]:
             holder = {}
 
             def first():
-                holder["inv"] = mat.Inverse(free, inverse=inverse,
-                                            flags=_flags(inverse, flags))
+                holder["inv"] = _inverse(block, inverse, flags)
 
             def solve():
                 x.data = holder["inv"] * b
@@ -90,6 +94,8 @@ def measure(n: int, repeats: int) -> list[dict]:
             rel = float(np.linalg.norm(np.asarray(res.FV())[mask])
                         / np.linalg.norm(np.asarray(b.FV())[mask]))
             params = getattr(holder["inv"], "_params", None)
+            if inverse is None:
+                label = f"ngcryo: {block.inverse} {DIRECT_SOLVERS[block.inverse][1]}"
             rows.append({"block": block.name, "ndof": block.fes.ndof, "config": label,
                          "first_s": t_first, "update_s": t_update, "solve_s": t_solve,
                          "residual": rel,

@@ -189,13 +189,15 @@ def worker_case4(divisor: float, phase: str) -> dict:
     else:
         from ngsolve import TaskManager
 
+        from ngcryo.solvers.newton import _new_inverse
+
         mech = next(b for b in sim.blocks if "u" in b.symbols)
         with TaskManager():
             t1 = time.perf_counter()
             mech.a.AssembleLinearization(mech.gf.vec)
             out["linearize_s"] = time.perf_counter() - t1
             t1 = time.perf_counter()
-            inv = mech.a.mat.Inverse(mech.freedofs, inverse=mech.inverse)
+            inv = _new_inverse(mech.a.mat, mech.freedofs, mech.inverse)
             out["factorize_s"] = time.perf_counter() - t1
         out["inverse"] = type(inv).__name__
     out.update(step_s=time.perf_counter() - t0, rss_step_gb=_rss_gb(), blocks=timers.blocks)
@@ -509,7 +511,8 @@ def _append_case4(r, cmd) -> None:
                      f"{r['step_retries']} retries) | {r['step_s']:.1f} | "
                      f"{r['rss_step_gb']:.2f} |")
     else:
-        lines.append(f"| one mechanics assembly ({r['linearize_s']:.1f} s) + sparsecholesky "
+        solver = r.get("inverse", "sparsecholesky")
+        lines.append(f"| one mechanics assembly ({r['linearize_s']:.1f} s) + {solver} "
                      f"factorization ({r['factorize_s']:.1f} s) | {r['step_s']:.1f} | "
                      f"{r['rss_step_gb']:.2f} |")
     stopped = r.get("stopped_step")

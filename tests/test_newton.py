@@ -1,8 +1,9 @@
 """The Newton solver's economies leave the solution unchanged (issue 4).
 
 * ``Inverse.Update()`` (symbolic analysis reused) solves the *re-assembled* tangent exactly,
-  for both direct solvers that use it (sparsecholesky, pardiso): the residual of the solve
-  is round-off, while the stale factorization's is not.
+  for every direct solver that uses it (sparsecholesky; pardiso, non-symmetric and on a
+  symmetric form's stored triangle): the residual of the solve is round-off, while the
+  stale factorization's is not.
 * The residual norms per symbol are those of its free entries.
 * Modified Newton (a kept factorization's step taken while it decreases the residual) and the
   (T, phi) substep predictor change the iterates, not the solution: on the same steps the
@@ -41,8 +42,8 @@ def _nonlinear_form(symmetric: bool):
 
 @pytest.mark.parametrize("solver", UPDATABLE)
 def test_update_refactorizes_the_reassembled_tangent(solver):
-    symmetric = solver == "sparsecholesky"
-    if not symmetric and available_inverse(False) != "pardiso":
+    symmetric = solver != "pardiso"
+    if solver.startswith("pardiso") and available_inverse(False) != "pardiso":
         pytest.skip("MKL pardiso not loadable")
     V, a = _nonlinear_form(symmetric)
     gf = GridFunction(V)

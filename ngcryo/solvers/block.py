@@ -24,22 +24,26 @@ _PARDISO = None
 
 
 def available_inverse(symmetric: bool) -> str:
-    """Direct solver for a block: sparsecholesky if symmetric, else pardiso or umfpack."""
+    """Direct solver for a block (a key of ``newton.DIRECT_SOLVERS``): pardiso when MKL is
+    loadable (``pardiso-symmetric`` for a symmetric form), else sparsecholesky (symmetric)
+    or umfpack."""
     global _PARDISO
-    if symmetric:
-        return "sparsecholesky"
     if _PARDISO is None:
         try:
             from ngsolve import H1, BilinearForm as _BF, dx
             from ngsolve.meshes import Make1DMesh
+            from pyngcore import Flags
 
             V = H1(Make1DMesh(2), order=1)
             u, v = V.TnT()
             a = _BF(u * v * dx).Assemble()
-            a.mat.Inverse(V.FreeDofs(), inverse="pardiso")
+            a.mat.Inverse(V.FreeDofs(), inverse="pardiso", flags=Flags())
             _PARDISO = True
-        except Exception:  # mkl not installed: NGSolve cannot load pardiso
+        except Exception:  # mkl not installed (NGSolve cannot load pardiso), or an NGSolve
+            # without Inverse(..., flags=): DIRECT_SOLVERS' flags could not be passed
             _PARDISO = False
+    if symmetric:
+        return "pardiso-symmetric" if _PARDISO else "sparsecholesky"
     return "pardiso" if _PARDISO else "umfpack"
 
 

@@ -92,7 +92,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         freedofs: BitArray of free dofs.
         ranges: list of slices, one per symbol, into the block's dof vector.
         scales: typical magnitude per symbol (for the increment test).
-        inverse: direct solver name (``sparsecholesky``, ``pardiso``, ``umfpack``).
+        inverse: direct solver, a key of ``DIRECT_SOLVERS``.
         dirichlet_target: numpy array with the wanted values on the non-free dofs, or None.
         reference_norms: residual norms per symbol that count as "the first residual" (the
             block's largest so far in this step, from the earlier staggered passes); a
@@ -246,30 +246,36 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
 #: place, keeping the ordering and symbolic analysis: sparsecholesky, and pardiso (NGSolve's
 #: MKL wrapper: numeric phase 22 only; 2.3x faster than a new inverse of the (T, phi)
 #: tangent at 100^2; tests/test_newton.py checks the refactorized solve)
-UPDATABLE = ("sparsecholesky", "pardiso")
+UPDATABLE = ("sparsecholesky", "pardiso", "pardiso-symmetric")
 
-
-#: flags of a new factorization, per direct solver. pardiso (NGSolve's MKL wrapper): nested
-#: dissection (METIS) instead of minimum degree, and no iterative refinement of each solve
-#: (the wrapper's default is up to 16 steps). (T, phi) tangent at 200^2, 80,802 dofs:
-#: factor fill 17.7M -> 12.4M, Update 0.158 -> 0.102 s, solve 0.067 -> 0.011 s, residual
-#: 2.4e-14 (benchmarks/RESULTS.md, "linear-solvers"); tests/test_newton.py checks the solve
-INVERSE_FLAGS = {"pardiso": {"ordering": "metis", "refinement": 0}}
+#: NGSolve's name of each direct solver, and the flags of a new factorization. pardiso
+#: (NGSolve's MKL wrapper): nested dissection (METIS) instead of minimum degree, and no
+#: iterative refinement of each solve (the wrapper's default is up to 16 steps). (T, phi)
+#: tangent at 200^2, 80,802 dofs: factor fill 17.7M -> 12.4M, Update 0.158 -> 0.102 s,
+#: solve 0.067 -> 0.011 s, residual 2.4e-14. ``pardiso-symmetric``: the same on the lower
+#: triangle of a symmetric form (its storage; without ``symmetric`` the wrapper would read
+#: it as the whole matrix), symmetric-indefinite LDL^T with Bunch-Kaufman pivoting; against
+#: sparsecholesky on the mechanics tangent at 200^2 (362,003 dofs): Update 1.73 -> 0.94 s,
+#: solve 0.119 -> 0.087 s, first factorization 2.6 -> 3.3 s (benchmarks/RESULTS.md,
+#: "linear-solvers"); tests/test_newton.py checks the solves
+DIRECT_SOLVERS = {
+    "sparsecholesky": ("sparsecholesky", {}),
+    "umfpack": ("umfpack", {}),
+    "pardiso": ("pardiso", {"ordering": "metis", "refinement": 0}),
+    "pardiso-symmetric": ("pardiso", {"ordering": "metis", "refinement": 0, "symmetric": 1}),
+}
 
 
 def _new_inverse(mat, freedofs, inverse: str):
-    flags = INVERSE_FLAGS.get(inverse)
+    name, flags = DIRECT_SOLVERS[inverse]
     if not flags:
-        return mat.Inverse(freedofs, inverse=inverse)
+        return mat.Inverse(freedofs, inverse=name)
     from pyngcore import Flags
 
     f = Flags()
     for key, value in flags.items():
         f.Set(key, value)
-    try:
-        return mat.Inverse(freedofs, inverse=inverse, flags=f)
-    except TypeError:  # NGSolve before Inverse(..., flags=): the wrapper's defaults
-        return mat.Inverse(freedofs, inverse=inverse)
+    return mat.Inverse(freedofs, inverse=name, flags=f)
 
 
 def _factorize(a, w, freedofs, inverse: str, cache):
