@@ -106,8 +106,13 @@ CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
 #: mechanics: a monotone line search (no full step that raises the residual) and more
 #: iterations -- a confined, damaged zone under compression (Case IV) makes the
 #: non-monotone step of the (T, phi) block cycle, and converges monotonically in ~30
-#: iterations (docs/modelling-choices.md, "Case IV")
-CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50)
+#: iterations (docs/modelling-choices.md, "Case IV") -- except the first full step of a
+#: time step, which may raise the residual 10x: the eigenstrain increment first shows in
+#: the pressure equation, and the step that balances it leaves a larger (but Newton-
+#: convergent) force residual; refusing it halved that step and cost 2.2x the mechanics
+#: iterations (Case I 200^2, 6 steps from t = 19.1 s: 56 -> 26, same max d to 1e-12)
+CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50,
+                                            first_step_growth=10.0)
 #: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d); a step
 #: where a crack runs unstably (Case IV) is accepted after 50 passes and counted in
 #: summary.json as ``unconverged_steps`` (as in the SENT validation)

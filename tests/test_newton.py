@@ -5,6 +5,9 @@
   symmetric form's stored triangle): the residual of the solve is round-off, while the
   stale factorization's is not.
 * The residual norms per symbol are those of its free entries.
+* ``first_step_growth`` takes a time step's first full step although it raises the residual
+  (a load step) and reaches the analytical solution in two iterations, where a monotone
+  line search stalls.
 * Modified Newton (a kept factorization's step taken while it decreases the residual) and the
   (T, phi) substep predictor change the iterates, not the solution: on the same steps the
   fields agree with full Newton from the last substep to the Newton tolerance.
@@ -20,9 +23,11 @@ from ngsolve import H1, BilinearForm, GridFunction, Variation, dx, grad, x, y
 from ngsolve.meshes import MakeStructured2DMesh
 
 from ngcryo import Simulation
+from ngcryo.errors import ConvergenceError
 from ngcryo.cases import case1
 from ngcryo.solvers.block import available_inverse
-from ngcryo.solvers.newton import UPDATABLE, _factorize, _norm_selectors, _norms
+from ngcryo.solvers.newton import (UPDATABLE, NewtonOptions, _factorize, _norm_selectors,
+                                   _norms, newton_solve)
 
 
 def _nonlinear_form(symmetric: bool):
@@ -114,3 +119,36 @@ def test_predictor_and_modified_newton_keep_the_solution():
         for run in (plain, predicted):
             diff = np.max(np.abs(run[s] - ref)) / scale
             assert diff < 1e-5, (s, diff)
+
+
+
+def _load_step_problem(first_step_growth):
+    """Two global unknowns, r1 = u1 - u2^2 - 1, r2 = u2 - 3 (unit square, so the integrals
+    are the residuals), from (0, 0): solution (10, 3). The full first Newton step, to (1, 3),
+    balances r2 -- the "load" -- and raises |r| from 3.2 to 9, as a step of Case I's
+    mechanics moves its
+    eigenstrain increment from the pressure to the force equation; Newton then ends in one
+    step. A monotone line search halves that first step instead, and stalls."""
+    from ngsolve import NumberSpace
+
+    mesh = MakeStructured2DMesh(quads=True, nx=1, ny=1)
+    V = NumberSpace(mesh) * NumberSpace(mesh)
+    (u1, u2), (v1, v2) = V.TnT()
+    a = BilinearForm(V)
+    a += ((u1 - u2 * u2 - 1.0) * v1 + (u2 - 3.0) * v2) * dx
+    gf = GridFunction(V)
+    opts = NewtonOptions(rtol=1e-12, xtol=1e-12, max_growth=1.0,
+                         first_step_growth=first_step_growth)
+    report = newton_solve(a, gf, V.FreeDofs(), [slice(0, 1), slice(1, 2)], [1.0, 1.0],
+                          available_inverse(False), opts, cache={})
+    return [gf.components[k].vec[0] for k in range(2)], report
+
+
+def test_first_step_growth_takes_the_load_step():
+    (u1, u2), first = _load_step_problem(10.0)
+    assert (u1, u2) == pytest.approx((10.0, 3.0), rel=1e-10)
+    assert first.residuals[1] == pytest.approx([9.0, 0.0], abs=1e-12)  # the full step taken
+    assert first.iterations == 2
+    # monotone: halved first step, then the line search fails (at iteration 6)
+    with pytest.raises(ConvergenceError, match="line search failed"):
+        _load_step_problem(None)

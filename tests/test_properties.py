@@ -199,6 +199,7 @@ NEWTON_RULES = {
     "max_its": _int_at_least(1), "rtol": _open01, "xtol": _open01,
     "max_backtracks": _int_at_least(1), "max_growth": _finite_at_least(0.0, strict=True),
     "reuse_factorization": lambda v: isinstance(v, bool), "max_chord_rate": _open01,
+    "first_step_growth": lambda v: v is None or _finite_at_least(0.0, strict=True)(v),
 }
 STAGGERED_RULES = {
     "max_its": _int_at_least(1), "rel_tol": _open01, "abs_tol": _finite_at_least(0.0),
@@ -238,6 +239,8 @@ def test_time_step_options_are_accepted_or_named(name, value):
 @example(name="max_chord_rate", value=float("nan"))
 @example(name="max_its", value=True)
 @example(name="reuse_factorization", value=np.bool_(True))
+@example(name="first_step_growth", value=0.0)
+@example(name="first_step_growth", value="10")
 def test_newton_options_are_accepted_or_named(name, value):
     """NewtonOptions: every field accepted with a usable value or refused by name."""
     _options_property(NewtonOptions, NEWTON_RULES, name, value)

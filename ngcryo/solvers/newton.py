@@ -31,7 +31,11 @@ class NewtonOptions:
 
     ``rtol``/``xtol``: per-symbol residual reduction / increment tests (module docstring);
     ``max_backtracks``: halvings of a fresh Newton step; ``max_growth``: largest residual
-    growth of a full fresh step (1 = monotone); ``reuse_factorization``: modified Newton --
+    growth of a full fresh step (1 = monotone); ``first_step_growth``: the same for the
+    first full step of a time step (a solve without ``reference_norms``), fresh or with a
+    kept factorization -- the linear response to the step's load increment, which moves the
+    residual from one equation to another (None: as the later steps);
+    ``reuse_factorization``: modified Newton --
     a kept factorization's step is taken while it decreases the residual, and the tangent is
     refactorized after any step that contracted it by less than ``max_chord_rate``.
     """
@@ -41,6 +45,7 @@ class NewtonOptions:
     xtol: float = 1e-9
     max_backtracks: int = 8
     max_growth: float = 10.0
+    first_step_growth: float | None = None
     reuse_factorization: bool = True
     max_chord_rate: float = 0.25
 
@@ -50,6 +55,8 @@ class NewtonOptions:
         for name in ("rtol", "xtol", "max_chord_rate"):
             require_number(self, name, 0.0, 1.0)
         require_number(self, "max_growth", 0.0)
+        if self.first_step_growth is not None:
+            require_number(self, "first_step_growth", 0.0)
         require_bool(self, "reuse_factorization")
 
 
@@ -136,6 +143,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     # depend only on its state -- the contraction test below drops a stale factorization)
     stale = cache.pop("stale", False) if cache is not None else False
     fresh_needed = stale or not (reuse and cache.get("inverse") is not None)
+    first_step = reference_norms is None  # the time step's first (see first_step_growth)
     for it in range(options.max_its):
         rn = r.FV().NumPy()
         norms = _norms(rn, selectors)
@@ -188,6 +196,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, norms)))
         alpha = 1.0
         accepted = False
+        load_step = first_step and options.first_step_growth is not None
         if not fresh:
             r_at_w.data = r  # restored if the stale step is refused
         for _ in range(options.max_backtracks if fresh else 1):
@@ -197,7 +206,9 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
-            if fresh:
+            if load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
+                factor = options.first_step_growth
+            elif fresh:
                 # non-monotone test: the full step may raise the residual up to
                 # ``options.max_growth`` times (Newton through a hump of a non-convex
                 # incremental potential); shorter steps must decrease it
@@ -223,6 +234,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 f"Newton ({name}): line search failed at iteration {it} "
                 f"(residual per unknown {norms}, after {options.max_backtracks} halvings)",
                 name, report.residuals)
+        first_step = False
         if first_lift:  # a cut-back lifting step leaves part of the Dirichlet increment
             lift *= 1.0 - alpha
             lifting = bool(np.any(lift != 0.0))
