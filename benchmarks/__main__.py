@@ -8,6 +8,7 @@
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
                                           [--timeout 1200] [--no-fallback]
     python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
+    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3]
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
@@ -147,10 +148,20 @@ def _linear_solvers(args, out: Path, cmd: str) -> int:
     return 0
 
 
-#: cost-against-size benchmarks (benchmarks/scaling.py, benchmarks/linear_solvers.py): their
-#: own runner and table
+def _case1_window(args, out: Path, cmd: str) -> int:
+    from .window import run_window
+
+    if not args.checkpoint:
+        print("benchmarks: error: case1-window needs --checkpoint DIR", file=sys.stderr)
+        return 2
+    run_window(args.checkpoint, args.steps, args.repeats, cmd)
+    return 0
+
+
+#: benchmarks with their own runner and table (benchmarks/scaling.py, linear_solvers.py,
+#: window.py)
 SCALING = {"case1-scaling": _case1_scaling, "case4-memory": _case4_memory,
-           "linear-solvers": _linear_solvers}
+           "linear-solvers": _linear_solvers, "case1-window": _case1_window}
 SIZES_DEFAULT = "50,100,200"
 
 
@@ -248,6 +259,9 @@ def main(argv=None) -> int:
                         "then one mechanics factorization is measured instead")
     g.add_argument("--no-fallback", action="store_true",
                    help="case4-memory: after --timeout, report the stopped step only")
+    g.add_argument("--checkpoint", default="",
+                   help="case1-window: a Case I run's checkpoint folder")
+    g.add_argument("--steps", type=int, default=6, help="case1-window: steps timed")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)

@@ -1,0 +1,110 @@
+"""A window of a running Case I: the same steps from a checkpoint, per solver configuration.
+
+    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3]
+
+Loads a Case I checkpoint (``DIR``: a run's ``checkpoint/`` folder; its mesh size is read
+from it), then times ``--steps`` steps of ``Simulation.steps()`` (building, loading and the
+first factorizations excluded: one warm-up step is taken first) in a fresh subprocess per
+run, for each configuration below. A configuration switches parts of the solver off again
+in the worker only (nothing in the package changes), so the table shows what each part
+buys on the same steps; the iteration counts and max d show that the answer is the same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+#: label -> (pardiso flags on, symmetric blocks on pardiso, mechanics first_step_growth on)
+CONFIGS = {
+    "session 4 solver (wrapper's pardiso defaults, sparsecholesky, monotone first step)":
+        (False, False, False),
+    "+ pardiso METIS, no refinement": (True, False, False),
+    "+ symmetric blocks on pardiso": (True, True, False),
+    "+ mechanics first_step_growth = 10 (current)": (True, True, True),
+}
+
+
+def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bool) -> dict:
+    import numpy as np
+
+    from ngcryo import Simulation, checkpoint
+    from ngcryo.cases import case1
+    from ngcryo.solvers import newton
+
+    meta = checkpoint.read_metadata(folder)
+    n = int(round((meta["fingerprint"]["elements"]) ** 0.5))
+    sim = Simulation(case1(n=n).scene)
+    checkpoint.load(sim, folder)
+    if not flags:
+        newton.DIRECT_SOLVERS["pardiso"] = ("pardiso", {})
+    for block in sim.blocks:
+        if block.symmetric and not symmetric:
+            block.inverse = "sparsecholesky"
+        if not first_step:
+            block.options = dataclasses.replace(block.options, first_step_growth=None)
+    it = sim.steps()
+    next(it)  # warm-up: the first factorizations after loading
+    t0 = time.perf_counter()
+    its, factorizations, substeps = {}, 0, 0
+    for k, info in enumerate(it):
+        for name, v in info.report.newton_iterations.items():
+            its[name] = its.get(name, 0) + v
+        factorizations += info.report.factorizations
+        substeps += info.report.substeps
+        if k + 1 >= steps:
+            break
+    return {"wall_s": time.perf_counter() - t0, "n": n, "t_start": meta["t"], "t_end": sim.t,
+            "iterations": its, "factorizations": factorizations, "substeps": substeps,
+            "d_max": float(np.max(sim.store.gf["d"].vec.FV().NumPy()))}
+
+
+def run_window(folder: str, steps: int, repeats: int, cmd: str) -> list[dict]:
+    from .scaling import _append, _machine
+
+    rows = []
+    for label, (flags, symmetric, first_step) in CONFIGS.items():
+        results = []
+        for _ in range(repeats):
+            p = subprocess.run([sys.executable, "-m", "benchmarks.window", folder, str(steps),
+                                str(int(flags)), str(int(symmetric)), str(int(first_step))],
+                               cwd=HERE.parent, capture_output=True, text=True)
+            if p.returncode != 0:
+                raise RuntimeError(f"case1-window worker failed:\n{p.stderr[-4000:]}")
+            results.append(json.loads(p.stdout.strip().splitlines()[-1]))
+        walls = [r["wall_s"] for r in results]
+        rows.append({"config": label, **results[-1], "wall_median_s": statistics.median(walls),
+                     "wall_min_s": min(walls), "wall_max_s": max(walls)})
+        print(json.dumps(rows[-1]), flush=True)
+    r0 = rows[0]
+    lines = [f"\n## case1-window ({date.today().isoformat()})\n",
+             f"Case I at {r0['n']}^2, {steps} steps from the checkpoint at t = "
+             f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s, {r0['substeps']} (T, phi) "
+             "substeps), after one warm-up step; each run in a fresh process; parts of the "
+             "solver switched off again in the worker only.\n",
+             f"Command: `{cmd}`; machine: {_machine()}; medians of {repeats} runs.\n",
+             "| configuration | wall median [s] (min-max) | vs first | Newton its (T,phi) / mech "
+             "/ damage | factorizations | max d |", "| --- " * 6 + "|"]
+    for r in rows:
+        its = r["iterations"]
+        lines.append(
+            f"| {r['config']} | {r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-"
+            f"{r['wall_max_s']:.1f}) | {r0['wall_median_s'] / r['wall_median_s']:.2f}x | "
+            f"{its.get('thermal+freezing', 0)} / {its.get('mechanics', 0)} / "
+            f"{its.get('damage', 0)} | {r['factorizations']} | {r['d_max']:.10g} |")
+    _append(lines)
+    return rows
+
+
+if __name__ == "__main__":
+    folder, steps, flags, symmetric, first_step = sys.argv[1:6]
+    print(json.dumps(worker(folder, int(steps), bool(int(flags)), bool(int(symmetric)),
+                            bool(int(first_step)))))
