@@ -37,16 +37,11 @@ CONFIGS = [
 
 
 def _inverse(block, inverse, flags):
-    from pyngcore import Flags
-
-    from ngcryo.solvers.newton import _new_inverse
+    from ngcryo.solvers.newton import _new_inverse, as_flags
 
     if inverse is None:
         return _new_inverse(block.a.mat, block.freedofs, block.inverse)
-    f = Flags()
-    for key, value in flags.items():
-        f.Set(key, value)
-    return block.a.mat.Inverse(block.freedofs, inverse=inverse, flags=f)
+    return block.a.mat.Inverse(block.freedofs, inverse=inverse, flags=as_flags(flags))
 
 
 def _median_time(func, repeats):

@@ -278,16 +278,21 @@ DIRECT_SOLVERS = {
 }
 
 
+def as_flags(values: dict):
+    """NGSolve ``Flags`` holding ``values`` (the ``flags=`` of ``BaseMatrix.Inverse``)."""
+    from pyngcore import Flags
+
+    f = Flags()
+    for key, value in values.items():
+        f.Set(key, value)
+    return f
+
+
 def _new_inverse(mat, freedofs, inverse: str):
     name, flags = DIRECT_SOLVERS[inverse]
     if not flags:
         return mat.Inverse(freedofs, inverse=name)
-    from pyngcore import Flags
-
-    f = Flags()
-    for key, value in flags.items():
-        f.Set(key, value)
-    return mat.Inverse(freedofs, inverse=name, flags=f)
+    return mat.Inverse(freedofs, inverse=name, flags=as_flags(flags))
 
 
 def _factorize(a, w, freedofs, inverse: str, cache):
