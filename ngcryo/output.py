@@ -56,10 +56,11 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-from ngsolve import (L2, QUAD, TRIG, VOL, CoefficientFunction, GridFunction, IntegrationRule,
-                     LinearForm, VTKOutput, dx)
+from ngsolve import (HEX, L2, QUAD, TET, TRIG, VOL, CoefficientFunction, GridFunction,
+                     IntegrationRule, LinearForm, dx)
 from ngsolve import x as _X
 from ngsolve import y as _Y
+from ngsolve import z as _Z
 
 from .validation.report import atomic_path, save_figure, write_csv
 
@@ -68,7 +69,7 @@ __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_F
            "line_profile", "project_history", "scalar_fields", "summary", "vertex_values",
            "write_summary"]
 
-#: hidden folder of a VTKSeries where VTKOutput writes before the rename into place
+#: hidden folder of a VTKSeries where a file is written before its rename into place
 STAGING = ".partial"
 #: scalar output names, in plotting order, and the field each needs
 SCALAR_NAMES = {"T": "thermal", "phi": "freezing", "d": "damage", "P11": "mechanics",
@@ -221,12 +222,33 @@ def _locate(mesh, coords):
     return mp, inside
 
 
-def _evaluate(cf, mp, inside) -> np.ndarray:
-    """Values of a scalar CF at the located points, NaN elsewhere."""
-    out = np.full(inside.shape, np.nan)
+def _values(cfs: dict, mp) -> dict:
+    """Values of named coefficient functions at mapped points ``mp``, in one evaluation of
+    their compiled tuple: subexpressions they share (F, its eigenstrain, J, ...) are computed
+    once, and compiled evaluation is vectorized. The stress outputs at the 160k element
+    vertices of a 200^2 mesh thereby cost about 0.1 s instead of about 2 s per field.
+
+    Returns name -> array, (npoints,) for a scalar and (npoints, dim) for a vector CF."""
+    names = list(cfs)
+    if not names:
+        return {}
+    dims = [int(cfs[n].dim) for n in names]
+    combined = CoefficientFunction(tuple(cfs[n] for n in names)).Compile()
+    flat = np.asarray(combined(mp), dtype=float).reshape(-1, sum(dims))
+    out, k = {}, 0
+    for name, m in zip(names, dims):
+        out[name] = flat[:, k] if m == 1 else flat[:, k:k + m]
+        k += m
+    return out
+
+
+def _evaluate(cfs: dict, mp, inside) -> dict:
+    """Values of the scalar CFs ``cfs`` at the located points, NaN elsewhere."""
+    out = {name: np.full(inside.shape, np.nan) for name in cfs}
     if inside.any():
         sub = mp if inside.all() else np.ascontiguousarray(mp[inside])
-        out[inside] = np.asarray(cf(sub), dtype=float).reshape(-1)
+        for name, values in _values(cfs, sub).items():
+            out[name][inside] = values
     return out
 
 
@@ -267,8 +289,7 @@ def line_profile(sim, p0, p1, n: int = 401, names=None) -> dict:
     for k, key in enumerate("xyz"[:dim]):
         out[key] = coords[k]
     out["inside"] = inside
-    for name, cf in scalar_fields(sim, names).items():
-        out[name] = _evaluate(cf, mp, inside)
+    out.update(_evaluate(scalar_fields(sim, names), mp, inside))
     return out
 
 
@@ -449,25 +470,30 @@ def _figure(npanels: int, ncols: int, size):
 
 # -- vertex sampling and contour plots -------------------------------------------------------
 _REF_VERTICES = {TRIG: [(1.0, 0.0), (0.0, 1.0), (0.0, 0.0)],
-                 QUAD: [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]}
+                 QUAD: [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)],
+                 TET: [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)],
+                 HEX: [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 1.0, 0.0), (0.0, 1.0, 0.0),
+                       (0.0, 0.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 1.0), (0.0, 1.0, 1.0)]}
+#: VTK cell type (meshio's name) of an element by its dimension and number of vertices
+_VTK_CELLS = {(2, 3): "triangle", (2, 4): "quad", (3, 4): "tetra", (3, 8): "hexahedron"}
 
 
 class _VertexSampling:
-    """Mesh points at the vertices of every element, in ``mesh.Elements(VOL)`` order."""
+    """Mesh points at the vertices of every element, in ``mesh.Elements(VOL)`` order (2D and
+    3D; the reference-vertex rule of each element type, else a point search)."""
 
     def __init__(self, mesh):
-        if mesh.dim != 2:
-            raise ValueError(f"vertex sampling / contour plots need a 2D mesh, got dim = "
-                             f"{mesh.dim}")
         self.mesh = mesh
         self.points = np.array([v.point for v in mesh.vertices], dtype=float)
         self.elements = [[v.nr for v in el.vertices] for el in mesh.Elements(VOL)]
         self.flat = np.fromiter((v for e in self.elements for v in e), dtype=np.int64)
         xy = None
         try:
-            rules = {et: IntegrationRule(p, [0.0] * len(p)) for et, p in _REF_VERTICES.items()}
+            dim = mesh.dim
+            rules = {et: IntegrationRule(p, [0.0] * len(p)) for et, p in _REF_VERTICES.items()
+                     if len(p[0]) == dim}
             mp = mesh.MapToAllElements(rules, VOL)
-            xy = np.asarray(CoefficientFunction((_X, _Y))(mp)).reshape(-1, 2)
+            xy = np.asarray(CoefficientFunction((_X, _Y, _Z)[:dim])(mp)).reshape(-1, dim)
         except Exception:  # noqa: BLE001 - fall back to a point search below
             mp = None
         scale = max(float(np.ptp(self.points, axis=0).max()), 1e-300)
@@ -477,22 +503,46 @@ class _VertexSampling:
             self.exact = True
         else:  # one adjacent element per vertex, found by point search
             self.mp, found = _locate(mesh, [np.ascontiguousarray(self.points[self.flat, k])
-                                            for k in range(2)])
+                                            for k in range(mesh.dim)])
             if not found.all():
                 raise RuntimeError("vertex sampling: some mesh vertices were not located")
             self.exact = False
         self.count = np.bincount(self.flat, minlength=mesh.nv).astype(float)
 
     def samples(self, cf) -> np.ndarray:
-        """One value per (element, vertex), aligned with ``self.flat``."""
-        return np.asarray(cf(self.mp), dtype=float).reshape(-1)
+        """One value per (element, vertex), aligned with ``self.flat`` (a scalar CF)."""
+        return _values({"cf": cf}, self.mp)["cf"]
 
-    def averaged(self, cf) -> np.ndarray:
-        """Per-vertex average over the elements sharing the vertex."""
-        acc = np.zeros(self.mesh.nv)
-        np.add.at(acc, self.flat, self.samples(cf))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return acc / self.count
+    def evaluate(self, cfs: dict) -> dict:
+        """name -> values per (element, vertex) of each CF of ``cfs``, in one compiled
+        evaluation (:func:`_values`)."""
+        return _values(cfs, self.mp)
+
+    def averaged(self, cfs: dict) -> dict:
+        """name -> per-vertex average over the elements sharing the vertex (scalar CFs)."""
+        out = {}
+        for name, values in self.evaluate(cfs).items():
+            acc = np.zeros(self.mesh.nv)
+            np.add.at(acc, self.flat, values)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[name] = acc / self.count
+        return out
+
+    def cells(self) -> list:
+        """meshio cell blocks over the element-vertex points (point k = ``self.flat[k]``'s
+        sample): each element is its own cell, as in NGSolve's VTKOutput, so that the
+        element-wise stresses stay discontinuous."""
+        blocks, start = [], 0
+        for e in self.elements:
+            kind = _VTK_CELLS.get((self.mesh.dim, len(e)))
+            if kind is None:
+                raise ValueError(f"VTK output: element with {len(e)} vertices in "
+                                 f"{self.mesh.dim}D")
+            if not blocks or blocks[-1][0] != kind:
+                blocks.append((kind, []))
+            blocks[-1][1].append(range(start, start + len(e)))
+            start += len(e)
+        return [(kind, np.array(rows, dtype=np.int64)) for kind, rows in blocks]
 
     def triangles(self) -> np.ndarray:
         tris = []
@@ -516,10 +566,11 @@ def vertex_values(sim, names=None) -> dict:
         ``"points"`` (nv, 2) coordinates [m] and name -> (nv,) array. For continuous fields
         these are the nodal values; for P_ij, psi_el, H the element average at the vertex.
     """
+    if sim.mesh.dim != 2:
+        raise ValueError(f"vertex_values: needs a 2D mesh, got dim = {sim.mesh.dim}")
     sampling = _VertexSampling(sim.mesh)
     out = {"points": sampling.points}
-    for name, cf in scalar_fields(sim, names).items():
-        out[name] = sampling.averaged(cf)
+    out.update(sampling.averaged(scalar_fields(sim, names)))
     return out
 
 
@@ -546,19 +597,21 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
     :func:`vertex_values` with Gouraud shading, so element-wise discontinuous stresses are
     smoothed over one element (fine for plots, not for reading off peaks).
     """
+    if sim.mesh.dim != 2:
+        raise ValueError(f"contour_plot: needs a 2D mesh, got dim = {sim.mesh.dim}")
     names = _resolve(sim, names, default=PAPER_CONTOUR_FIELDS)
     if not names:
         raise ValueError("contour_plot: no field to plot")
     sampling = _VertexSampling(sim.mesh)
     tris = sampling.triangles()
-    fields = scalar_fields(sim, names)
+    averaged = sampling.averaged(scalar_fields(sim, names))
     import matplotlib.tri as mtri
 
     scale = length_ref or 1.0
     tri = mtri.Triangulation(sampling.points[:, 0] / scale, sampling.points[:, 1] / scale, tris)
     fig, axes = _figure(len(names), ncols=min(ncols, len(names)), size=(4.4, 3.8))
     for ax, name in zip(axes, names):
-        values = sampling.averaged(fields[name])
+        values = averaged[name]
         finite = values[np.isfinite(values)]
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
         if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1e-300):
@@ -579,7 +632,7 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
 
 # -- VTK -------------------------------------------------------------------------------------
 class VTKSeries:
-    """A ParaView time series of the fields (``ngsolve.VTKOutput``).
+    """A ParaView time series of the fields: VTU files and a ``.pvd`` index.
 
     Parameters
     ----------
@@ -588,45 +641,51 @@ class VTKSeries:
         Output folder (created).
     names : sequence of str, optional
         Scalar names (see :func:`scalar_fields`); default all active ones. The displacement
-        ``u`` [m] is added as a vector (for ParaView's "Warp by vector") when mechanics is
-        active and ``with_displacement`` is true.
+        ``u`` [m] is added as a 3-component vector (for ParaView's "Warp by vector") when
+        mechanics is active and ``with_displacement`` is true.
     basename : str
         File stem, default ``"fields"``.
-    subdivision : int
-        ``VTKOutput`` subdivision (0: vertex values only, i.e. piecewise linear).
 
     Notes
     -----
+    The layout is that of NGSolve's ``VTKOutput`` at subdivision 0: every element is its own
+    cell with its own copies of its vertices, which carry the fields' values at that
+    element's vertices (continuous fields agree between neighbours, the element-wise
+    stresses stay discontinuous). The values come from one compiled evaluation at all
+    element vertices (:func:`_values`) and meshio writes the file (binary, zlib, single
+    precision). ``VTKOutput`` evaluates each stress component point by point: 60 s per file
+    at 200^2 (Case I's mesh) against about 1 s here.
+
     The files are ``<folder>/fields.vtu`` for the first write and ``fields_step00001.vtu``,
-    ``fields_step00002.vtu``, ... after (NGSolve's names), in binary (appended) VTU with
-    single-precision floats. Each file appears complete or not at all: ``VTKOutput`` writes
-    into the hidden staging folder ``<folder>/.partial/`` and the finished file is renamed
-    into ``<folder>``. This class (re)writes ``fields.pvd`` atomically after every write,
-    listing all written times with relative file names, so the series is readable after any
-    number of writes. H is written as its piecewise-constant projection, renewed before each
-    write. :meth:`state` / :meth:`restore` carry the list of written files through a
-    checkpoint (a resumed run continues the numbering).
+    ``fields_step00002.vtu``, ... after (NGSolve's names). Each file appears complete or not
+    at all: it is written into the hidden staging folder ``<folder>/.partial/`` and the
+    finished file is renamed into ``<folder>``. This class (re)writes ``fields.pvd``
+    atomically after every write, listing all written times with relative file names, so
+    the series is readable after any number of writes. H is written as its
+    piecewise-constant projection, renewed before each write. :meth:`state` /
+    :meth:`restore` carry the list of written files through a checkpoint (a resumed run
+    continues the numbering).
     """
 
     def __init__(self, sim, folder, names=None, basename: str = "fields",
-                 subdivision: int = 0, with_displacement: bool = True):
+                 with_displacement: bool = True):
         self.sim = sim
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.basename = basename
         self.names = _resolve(sim, names)
         self._history = _history_projection(sim) if "H" in self.names else None
-        coefs = [_scalar_cf(sim, n, self._history) for n in self.names]
-        labels = list(self.names)
+        self._coefs = {n: _scalar_cf(sim, n, self._history) for n in self.names}
         if with_displacement and "mechanics" in sim.fields:
-            coefs.append(sim.quantity("u"))
-            labels.append("u")
-        self.labels = labels
+            self._coefs["u"] = sim.quantity("u")
+        self.labels = list(self._coefs)
+        self._sampling = _VertexSampling(sim.mesh)
+        self._cells = self._sampling.cells()
+        points = np.zeros((self._sampling.flat.size, 3), dtype=np.float32)
+        points[:, :sim.mesh.dim] = self._sampling.points[self._sampling.flat]
+        self._points = points
         self._staging = self.folder / STAGING
         self._staging.mkdir(exist_ok=True)
-        self._vtk = VTKOutput(sim.mesh, coefs=coefs, names=labels,
-                              filename=str(self._staging / basename), floatsize="single",
-                              subdivision=subdivision)
         self.series: list[tuple[float, str]] = []
 
     @property
@@ -648,6 +707,18 @@ class VTKSeries:
         k = len(self.series)
         return f"{self.basename}.vtu" if k == 0 else f"{self.basename}_step{k:05d}.vtu"
 
+    def _write_file(self, path: Path) -> None:
+        """Write the current fields to the VTU file ``path``."""
+        import meshio
+
+        data = {}
+        for name, values in self._sampling.evaluate(self._coefs).items():
+            if values.ndim == 2 and values.shape[1] < 3:  # ParaView's vectors have 3
+                values = np.hstack([values, np.zeros((values.shape[0], 3 - values.shape[1]))])
+            data[name] = np.ascontiguousarray(values, dtype=np.float32)
+        meshio.write(str(path), meshio.Mesh(self._points, self._cells, point_data=data),
+                     file_format="vtu", binary=True, compression="zlib")
+
     def write(self, time: float | None = None) -> Path:
         """Write the current fields at ``time`` [s] (default ``sim.t``); returns the .vtu.
 
@@ -662,17 +733,13 @@ class VTKSeries:
             self._history.update()
         self._staging.mkdir(exist_ok=True)
         self._clear_staging()  # an earlier write killed mid-way
+        name = self._expected_file()  # NGSolve's naming, also after a resume
         try:
-            self._vtk.Do(time=t)
-            new = sorted(self._staging.glob(f"{self.basename}*.vtu"),
-                         key=lambda p: p.stat().st_mtime)
-            if not new:
-                raise RuntimeError(f"VTKSeries.write: VTKOutput wrote no {self.basename}*.vtu "
-                                   f"in {self._staging}")
-            name = self._expected_file()  # NGSolve's naming, also after a resume
-            os.replace(new[-1], self.folder / name)
+            staged = self._staging / name
+            self._write_file(staged)
+            os.replace(staged, self.folder / name)
         finally:
-            self._clear_staging()  # VTKOutput's own .pvd (ours is below), or a partial file
+            self._clear_staging()  # a partial file of a failed write
         self.series.append((t, name))
         self._write_pvd()
         return self.folder / name
@@ -762,16 +829,8 @@ def summary(sim, wall_time: float | None = None) -> dict:
            "time": float(sim.t), "steps": int(sim.step_count)}
     names = [n for n in ("T", "phi", "d", "P11", "P22", "P12", "psi_el") if _available(sim, n)]
     if names:
-        if sim.mesh.dim == 2:
-            sampling = _VertexSampling(sim.mesh)
-            mp = sampling.mp
-        else:  # 3D: vertex point search (one adjacent element each)
-            pts = np.array([v.point for v in sim.mesh.vertices], dtype=float)
-            mp, inside = _locate(sim.mesh, [np.ascontiguousarray(pts[:, k]) for k in range(3)])
-            mp = np.ascontiguousarray(mp[inside])
-        fields = scalar_fields(sim, names)
-        for name, cf in fields.items():
-            v = np.asarray(cf(mp), dtype=float).reshape(-1)
+        sampling = _VertexSampling(sim.mesh)
+        for name, v in sampling.evaluate(scalar_fields(sim, names)).items():
             if name in ("T", "phi"):
                 out[f"{name}_min"] = _finite_or_none(np.min(v))
                 out[f"{name}_max"] = _finite_or_none(np.max(v))

@@ -176,12 +176,11 @@ def test_interrupted_writes_leave_no_partial_file(saved, tmp_path, monkeypatch):
     vtk.write(0.0)
     pvd_before = vtk.pvd.read_bytes()
 
-    class PartialVTK:  # NGSolve's writer dying half-way through its file
-        def Do(self, time):
-            (vtk._staging / "fields_step00001.vtu").write_text("<VTKFile")
-            raise Boom
+    def partial_vtu(path):  # the VTU writer dying half-way through its file
+        path.write_text("<VTKFile")
+        raise Boom
 
-    monkeypatch.setattr(vtk, "_vtk", PartialVTK())
+    monkeypatch.setattr(vtk, "_write_file", partial_vtu)
     with pytest.raises(Boom):
         vtk.write(0.01)
     assert sorted(p.name for p in (tmp_path / "vtk").glob("*.vtu")) == ["fields.vtu"]

@@ -223,6 +223,33 @@ def test_vtk_series_files_and_pvd_times(uniaxial, tmp_path):
     assert series.labels == ["P11", "P22", "P12", "psi_el", "u"]
 
 
+def test_vtk_file_holds_the_fields_at_the_element_vertices(uniaxial, tmp_path):
+    """The VTU read back (meshio): one quad per element with its own four points, P22 the
+    analytical uniaxial stress at every point (single precision), P11 = P12 = 0, and the
+    displacement homogeneous: u2 - (lambda_2 - 1) X2 and u1 + (1 - lambda_1) X1 constant."""
+    import meshio
+
+    sim, _ = uniaxial
+    series = output.VTKSeries(sim, tmp_path / "vtk")
+    m = meshio.read(series.write(1.0))
+    ne = sim.mesh.ne
+    assert [(c.type, c.data.shape) for c in m.cells] == [("quad", (ne, 4))]
+    assert m.points.shape == (4 * ne, 3) and np.all(m.points[:, 2] == 0.0)
+    np.testing.assert_array_equal(np.sort(m.cells[0].data.ravel()), np.arange(4 * ne))
+    exact = analytical_P22(LAMBDA2_MAX, sim.scene.material.elastic)
+    assert np.max(np.abs(m.point_data["P22"] / exact - 1.0)) < 1e-6
+    assert np.max(np.abs(m.point_data["P11"])) < 1e-6 * exact
+    assert np.max(np.abs(m.point_data["P12"])) < 1e-6 * exact
+    X = m.points.astype(float)
+    u = m.point_data["u"].astype(float)
+    assert u.shape == (4 * ne, 3) and np.all(u[:, 2] == 0.0)
+    stretch2 = u[:, 1] - (LAMBDA2_MAX - 1.0) * X[:, 1]
+    assert np.ptp(stretch2) < 1e-6 * LAMBDA2_MAX
+    slope1 = np.polyfit(X[:, 0], u[:, 0], 1)
+    assert np.max(np.abs(u[:, 0] - np.polyval(slope1, X[:, 0]))) < 1e-6
+    assert slope1[0] < 0.0  # lateral contraction under uniaxial tension
+
+
 def test_vtk_refuses_non_finite(tmp_path):
     """VTKSeries.write raises ValueError (and writes no .vtu) if an unknown holds NaN/Inf."""
     _, scene = _thermal_scene(end_time=1.0, dt=1.0)
