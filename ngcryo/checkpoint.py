@@ -6,6 +6,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``gf/<sym>``, ``gf_old/<sym>``   every unknown's current and last accepted vector
     ``H``, ``H_old``                 damage history (IntegrationRuleSpace vectors), if active
     ``block<k>/inputs/<sym>``        a lazy block's inputs at its last solve, if any
+    ``substep_carry/<sym>``          the state before the last (T, phi) substep, if
+                                     ``TimeStepOptions.substep_tolerance`` is set
     ``mesh/points``                  mesh vertex coordinates (fingerprint check)
     ``extra/<name>``                 arrays of the caller (recorders of ``ngcryo run``)
 ``checkpoint.json``, the metadata and the commit record (UTF-8 JSON as Python's ``json``
@@ -14,7 +16,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``format`` = ``"ngcryo-checkpoint"``, ``version`` = :data:`FORMAT_VERSION`,
     ``arrays`` (the npz file name) and ``arrays_sha256``, ``t``, ``step_count``,
     ``dt`` (last step), ``controller`` (the attributes :data:`CONTROLLER_ATTRIBUTES`:
-    ``dt_next``, ``easy_steps``, and ``substep_next`` of multirate runs), ``blocks`` (name,
+    ``dt_next``, ``easy_steps``, and ``substep_next``, ``substep_last`` of multirate runs),
+    ``blocks`` (name,
     ``reference_norms``, whether lazy inputs are stored), ``damage`` (``last_projection``),
     ``history`` (one entry per accepted step: the counters of ``StepInfo``/``StepReport``),
     ``fingerprint`` (see :func:`fingerprint`), ``extra`` (JSON data of the caller),
@@ -70,7 +73,7 @@ FORMAT_VERSION = 1
 METADATA = "checkpoint.json"
 #: attributes of the Simulation's step controller saved and restored verbatim
 #: (those a Simulation does not have are skipped; ``substep_next`` belongs to multirate runs)
-CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next")
+CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next", "substep_last")
 
 
 @dataclasses.dataclass
@@ -215,6 +218,8 @@ def _state(sim) -> tuple[dict, dict]:
         blocks.append({"name": block.name,
                        "reference_norms": None if ref is None else [float(v) for v in ref],
                        "inputs": None if inputs is None else sorted(inputs)})
+    for sym, vec in (getattr(sim, "_substep_carry", None) or {}).items():
+        arrays[f"substep_carry/{sym}"] = vec.FV().NumPy().copy()  # see Simulation._substeps
     arrays["mesh/points"] = _mesh_points(sim)
     controller = {}
     for name in CONTROLLER_ATTRIBUTES:
@@ -368,6 +373,15 @@ def load(sim, folder) -> Checkpoint:
     sim.dt.Set(float(meta["dt"]))
     for name, value in meta["controller"].items():
         setattr(sim, name, value)
+    carry = {k[len("substep_carry/"):]: v for k, v in arrays.items()
+             if k.startswith("substep_carry/")}
+    sim._substep_carry = None
+    if carry:
+        sim._substep_carry = {}
+        for sym, values in carry.items():
+            vec = sim.store.gf_old[sym].vec.CreateVector()
+            vec.FV().NumPy()[:] = values
+            sim._substep_carry[sym] = vec
     sim.history = [_step_info(e) for e in meta["history"]]
     sim._initialised = True  # steps() must not re-initialise
     extra_arrays = {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}

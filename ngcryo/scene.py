@@ -36,6 +36,9 @@ OUTPUTS = {"T": "thermal", "phi": "freezing", "u": "mechanics", "p": "mechanics"
 PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
 
 SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
+#: the unknowns of each field (mechanics: p only in the mixed formulation)
+FIELD_SYMBOLS = {"thermal": ("T",), "freezing": ("phi",), "mechanics": ("u", "p"),
+                 "damage": ("d",)}
 #: a scene needing more steps than this (end_time / dt) is refused: it would never finish
 MAX_STEPS = 1e9
 #: compile modes of the forms (Scene.compile)
@@ -123,6 +126,10 @@ class TimeStepOptions:
             substeps at ``scene.substep`` except after a failure (cut back, then regrown by
             ``growth`` per solve), so that runs with other solver settings take the same
             substeps (solver and time-step studies).
+        substep_tolerance: symbol -> tolerance of the local time error of one (T, phi)
+            substep, e.g. ``{"T": 0.05, "phi": 0.01}`` (K and -): the substep length then
+            also follows an error estimate (see ``Simulation._substeps``); ``scene.substep``
+            stays its cap. Empty (default): lengths from the Newton counts alone.
     """
 
     cutback: float = 0.5
@@ -132,6 +139,7 @@ class TimeStepOptions:
     target_change: dict[str, float] = field(default_factory=dict)
     predictor: bool = True
     adapt_substeps: bool = True
+    substep_tolerance: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -148,15 +156,18 @@ class TimeStepOptions:
                              "finite number > 0")
         for name in ("predictor", "adapt_substeps"):
             require_bool(self, name)
-        if not isinstance(self.target_change, Mapping):
-            raise ValueError(f"TimeStepOptions.target_change = {self.target_change!r}: must "
-                             "be a dict {symbol: target}, e.g. {'d': 0.005}")
-        for sym, target in self.target_change.items():
-            if not (isinstance(sym, str) and sym in SYMBOLS) or not (
-                    _finite(target) and target > 0):
-                raise ValueError(f"TimeStepOptions.target_change[{sym!r}] = {target!r}: the "
-                                 "symbol must be one of T, phi, u, p, d and the target a "
-                                 "finite number > 0")
+        for name, example in (("target_change", "{'d': 0.005}"),
+                              ("substep_tolerance", "{'T': 0.05, 'phi': 0.01}")):
+            values = getattr(self, name)
+            if not isinstance(values, Mapping):
+                raise ValueError(f"TimeStepOptions.{name} = {values!r}: must be a dict "
+                                 f"{{symbol: value}}, e.g. {example}")
+            for sym, value in values.items():
+                if not (isinstance(sym, str) and sym in SYMBOLS) or not (
+                        _finite(value) and value > 0):
+                    raise ValueError(f"TimeStepOptions.{name}[{sym!r}] = {value!r}: the "
+                                     "symbol must be one of T, phi, u, p, d and the value a "
+                                     "finite number > 0")
 
 
 @dataclass
@@ -383,7 +394,11 @@ class Scene:
 
     def _validate_substep(self) -> None:
         h = self.substep
+        tolerance = self.time_step.substep_tolerance
         if h is None:
+            if tolerance:
+                raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r} "
+                                 "needs multirate substeps, but Scene.substep = None")
             return
         if not (_finite(h) and 0 < h <= self.dt):
             raise ValueError(f"Scene.substep = {h!r}: must be None or a number in "
@@ -396,6 +411,12 @@ class Scene:
             raise ValueError(f"Scene.substep = {h!r} needs a first group without mechanics "
                              f"and damage followed by other groups; Scene.groups gives "
                              f"{[list(g) for g in groups]}")
+        first = {sym for name in groups[0] for sym in FIELD_SYMBOLS[name]}
+        outside = sorted(set(tolerance) - first)
+        if outside:
+            raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r}: "
+                             f"{outside} not solved by the substepped group {list(groups[0])} "
+                             f"(its symbols: {sorted(first)})")
 
     def _validate_mesh(self) -> None:
         mesh = self.mesh

@@ -46,6 +46,10 @@ from .store import FieldStore
 __all__ = ["Simulation", "StepInfo"]
 
 THREADED_NDOF = 100_000  #: blocks above this size are assembled and factorized in parallel
+#: with ``TimeStepOptions.substep_tolerance`` the run's first (T, phi) substep, which has no
+#: error estimate (no earlier substep), is at most ``scene.substep`` / this; the estimate
+#: of the second one then sets the length
+FIRST_SUBSTEP_DIVISOR = 16
 
 
 @dataclass
@@ -98,6 +102,7 @@ class Simulation:
         self._step_start = None
         self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
         self._substep_retries = 0  # failed (T, phi) substeps in the current step
+        self._substep_pending = None  # (last substep length, state before it) of a try
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -165,6 +170,8 @@ class Simulation:
         self.dt_next = s.dt
         self.easy_steps = 0
         self.substep_next = s.substep
+        self.substep_last = None  # length of the last accepted substep (error control)
+        self._substep_carry = None  # the state before it, {symbol: vector}
         self._initialised = True
 
     def steps(self):
@@ -218,6 +225,8 @@ class Simulation:
                             {b.name: b.symbols for b in self.blocks},
                             None if s.substep is None else self.blocks[0].name)) from err
             report.substep_retries = self._substep_retries
+            if self._substep_pending is not None:  # the substep history of error control
+                self._commit_substep_history()
             self.store.accept()
             if "damage" in self.fields:
                 self.fields["damage"].accept_history()
@@ -308,10 +317,18 @@ class Simulation:
         (``time_step.predictor``, :meth:`_predict`), and is cut by ``time_step.cutback``
         on failure (counted in ``_substep_retries``, the step report's ``substep_retries``);
         below ``substep / 1024`` the whole step fails (and is cut).
+
+        With ``time_step.substep_tolerance`` the length also follows the local error of
+        backward Euler, estimated from the linear extrapolation ``w_p`` of the last two
+        substeps (of this step or the last accepted one's, :meth:`_substep_error`): a
+        substep whose estimate exceeds its tolerance is redone shorter (a retry), and the
+        next length is ``h * clamp(0.9 / sqrt(err), cutback, growth)``, never above the
+        Newton rule's.
         """
         s, ts = self.scene, self.scene.time_step
         block = self.blocks[0]
         symbols = block.symbols
+        tolerance = ts.substep_tolerance
         if self._step_start is None:
             self._step_start = {sym: self.store.gf_old[sym].vec.CreateVector()
                                 for sym in symbols}
@@ -321,7 +338,13 @@ class Simulation:
             self._step_start[sym].data = self.store.gf_old[sym].vec
         h = min(self.substep_next, s.substep)
         tau, count, iterations, factorizations = t0, 0, 0, 0
-        h_prev = None  # length of the last accepted substep of this step
+        h_prev = None  # length of the last accepted substep (of this step, or see below)
+        if tolerance and self.substep_last is not None:  # the last step's last substep
+            h_prev = self.substep_last
+            for sym in symbols:
+                self._substep_before[sym].data = self._substep_carry[sym]
+        elif tolerance:  # the run's first substep has no estimate: start short
+            h = min(h, s.substep / FIRST_SUBSTEP_DIVISOR)
         while tau < t1 - 1e-12 * max(t1, 1.0):
             left = t1 - tau
             h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
@@ -330,34 +353,80 @@ class Simulation:
             block.refresh_tangent()  # fresh tangent per substep (see above)
             if h_prev is not None and s.time_step.predictor:
                 self._predict(symbols, h_try / h_prev)
+            err = None
             try:
                 rep = block.solve(tau + h_try, first_pass=True, force=True)
+                iterations += rep.iterations  # (also of a substep redone for its error)
+                factorizations += rep.factorizations
                 self._check_bounds(symbols)
-            except ConvergenceError as err:
+                err = (self._substep_error(symbols, h_try, h_prev)
+                       if tolerance and h_prev is not None else None)
+                if err is not None and err > 1.0:
+                    raise ConvergenceError(
+                        f"estimated time error {err:.3g} x time_step.substep_tolerance",
+                        block.name)
+            except ConvergenceError as err_info:
                 self._substep_retries += 1
                 for sym in symbols:
                     self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
                 h = h_try * ts.cutback
+                if err is not None and err > 1.0:  # the error rule's length, >= cutback
+                    h = h_try * max(ts.cutback, 0.9 / math.sqrt(err))
                 if h < s.substep / 1024.0:
                     raise ConvergenceError(
                         f"substeps of {block.name} cut below {s.substep / 1024:.3g} s at "
-                        f"t = {tau:.6g} s: {err}", block.name, err.history) from err
+                        f"t = {tau:.6g} s: {err_info}", block.name,
+                        err_info.history) from err_info
                 continue
             for sym in symbols:
-                if s.time_step.predictor:
+                if s.time_step.predictor or tolerance:
                     self._substep_before[sym].data = self.store.gf_old[sym].vec
                 self.store.gf_old[sym].vec.data = self.store.gf[sym].vec
             h_prev = h_try
             tau += h_try
             count += 1
-            iterations += rep.iterations
-            factorizations += rep.factorizations
             if rep.iterations <= 4 or not ts.adapt_substeps:
                 h = min(max(h, h_try) * ts.growth, s.substep)
             elif rep.iterations > 8:
                 h = 0.7 * h_try
+            if err is not None:
+                h = min(h, h_try * min(ts.growth, max(ts.cutback, 0.9 / math.sqrt(
+                    max(err, 1e-12)))))
         self.substep_next = h
+        if tolerance:
+            self._substep_pending = h_prev
         return block.name, iterations, factorizations, count
+
+    def _substep_error(self, symbols, h: float, h_prev: float) -> float:
+        """Largest estimated local error of the backward-Euler substep just solved, per
+        unit of ``time_step.substep_tolerance``.
+
+        With the linear extrapolation ``w_p = w_n + (h / h_prev) (w_n - w_{n-1})`` of the
+        last two states, Taylor expansion gives ``w_p - w = -h (h + h_prev) w'' / 2`` and
+        ``w_BE - w = h^2 w'' / 2`` at t_{n+1}, so the error of backward Euler is
+        ``h / (2 h + h_prev) (w_BE - w_p)`` (maximum over the nodes, per symbol)."""
+        ratio = h / h_prev
+        factor = ratio / (2.0 * ratio + 1.0)
+        worst = 0.0
+        for sym, tol in self.scene.time_step.substep_tolerance.items():
+            now = self.store.gf_old[sym].vec.FV().NumPy()
+            before = self._substep_before[sym].FV().NumPy()
+            new = self.store.gf[sym].vec.FV().NumPy()
+            estimate = factor * float(np.max(np.abs(new - now - ratio * (now - before)),
+                                             initial=0.0))
+            worst = max(worst, estimate / tol)
+        return worst
+
+    def _commit_substep_history(self) -> None:
+        """After an accepted step: keep its last substep's length and the state before it,
+        from which the next step's first substep estimates its error (checkpointed)."""
+        self.substep_last = self._substep_pending
+        if self._substep_carry is None:
+            self._substep_carry = {sym: self._substep_before[sym].CreateVector()
+                                   for sym in self.blocks[0].symbols}
+        for sym, vec in self._substep_carry.items():
+            vec.data = self._substep_before[sym]
+        self._substep_pending = None
 
     def _predict(self, symbols, ratio: float) -> None:
         """Initial guess of a substep: linear extrapolation of the last two substeps of this

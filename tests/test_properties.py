@@ -192,6 +192,9 @@ TIME_STEP_RULES = {
     "target_change": lambda v: isinstance(v, dict) and all(
         k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
         for k, t in v.items()),
+    "substep_tolerance": lambda v: isinstance(v, dict) and all(
+        k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
+        for k, t in v.items()),
     "predictor": lambda v: isinstance(v, bool),
     "adapt_substeps": lambda v: isinstance(v, bool),
 }
@@ -350,7 +353,9 @@ SCENE_FIELDS = {
     "newton": st.one_of(ANY, st.just(NewtonOptions()), st.just(StaggeredOptions())),
     "staggered": st.one_of(ANY, st.just(StaggeredOptions()), st.just(TimeStepOptions())),
     "time_step": st.one_of(ANY, st.just(TimeStepOptions()),
-                           st.just(TimeStepOptions(target_change={"d": 0.01}))),
+                           st.just(TimeStepOptions(target_change={"d": 0.01})),
+                           st.just(TimeStepOptions(substep_tolerance={"T": 0.1})),
+                           st.just(TimeStepOptions(substep_tolerance={"d": 0.1}))),
     "name": st.one_of(ANY, st.text(max_size=5)),
     "material": st.one_of(ANY, st.just(ThermalParameters())),
     "mesh": st.one_of(ANY, st.just(MESH)),
