@@ -34,17 +34,22 @@ def configs(quick: bool):
             for tol in (1e-6, 1e-5, 1e-4, 1e-3) for pred in (False, True)]
 
 
-def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False):
+def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
+           tolerance=None):
     """Fields on the line X2 = L_R/2 at the end, (steps, substeps), Newton iterations per
     block. ``rtol`` given: fixed steps, that Newton tolerance, ``reference``: full Newton (a
     fresh tangent every iteration); None: the case's solver and step control (largest step
-    ``dt``, None: the case's), only the largest substep changed."""
+    ``dt``, None: the case's), only the largest substep changed; ``tolerance``: also
+    ``TimeStepOptions.substep_tolerance``)."""
     from ngcryo import Simulation
     from ngcryo.cases import L_R, case1
 
     scene = case1(n=n, dt=dt, end_time=end_time).scene
     if rtol is None:
         scene = dataclasses.replace(scene, substep=substep)
+        if tolerance is not None:
+            scene = dataclasses.replace(scene, time_step=dataclasses.replace(
+                scene.time_step, substep_tolerance=tolerance))
     else:
         tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
         newton = dataclasses.replace(scene.newton, **tight)
@@ -53,7 +58,8 @@ def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False)
         scene = dataclasses.replace(
             scene, substep=substep, newton=newton, newton_by_field=by_field,
             time_step=dataclasses.replace(scene.time_step, target_change={},
-                                          predictor=predictor, adapt_substeps=False))
+                                          predictor=predictor, adapt_substeps=False,
+                                          substep_tolerance={}))
     sim = Simulation(scene)
     its = {}
     steps = substeps = 0
@@ -64,8 +70,9 @@ def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False)
             its[block] = its.get(block, 0) + k
     xs = np.linspace(0.0, L_R, 201)
     points = sim.mesh(xs, 0.5 * L_R + 0 * xs)
-    return ({s: np.asarray(sim.quantity(s)(points)).ravel() for s in ("d", "T", "phi")},
-            (steps, substeps), its)
+    lines = {s: np.asarray(sim.quantity(s)(points)).ravel() for s in ("d", "T", "phi")}
+    lines["P22"] = np.asarray(sim.quantity("P")[3](points)).ravel()
+    return lines, (steps, substeps), its
 
 
 def run(n, end_time, dt, substep, rtol, predictor) -> dict:
@@ -99,7 +106,7 @@ def substep_configs(quick: bool):
     n, end = SUBSTEP_SETUP[quick]
     key = ("substep", n, end)
     if key not in _REFERENCE:
-        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE)
+        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE, tolerance={})
     return [(f"substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
              dict(n=n, end_time=end, substep=h)) for h in (0.01, 0.02, 0.04, 0.08)]
 
@@ -107,7 +114,7 @@ def substep_configs(quick: bool):
 def substep_run(n, end_time, substep) -> dict:
     """Errors of d, T, phi on the line X2 = L_R/2 against substeps <= 0.0025 s."""
     ref, _, _ = _REFERENCE[("substep", n, end_time)]
-    lines, (steps, substeps), its = _lines(n, end_time, None, substep)
+    lines, (steps, substeps), its = _lines(n, end_time, None, substep, tolerance={})
     return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
             "steps": steps, "substeps": substeps,
             "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
@@ -117,6 +124,53 @@ def substep_run(n, end_time, substep) -> dict:
 
 
 SUBSTEP_DESCRIPTION = ("Case I with the cases' step control and another largest (T, phi) "
-                       "substep (--quick 24^2, else 40^2, to 3 s): error = max |d - d_ref| / "
-                       "max d_ref on the line X2 = L_R/2 against substeps <= 0.0025 s; "
+                       "substep, no error control (--quick 24^2, else 40^2, to 3 s): "
+                       "error = max |d - d_ref| / max d_ref on the line X2 = L_R/2 against "
+                       "substeps <= 0.0025 s; "
                        "T_error_K and phi_error measure the front")
+
+
+#: (n, end_time): Case I over its whole 34.2 s, --quick 24^2, else 40^2; reference as above
+SUBSTEP_FULL_SETUP = {False: (40, 34.2), True: (24, 34.2)}
+#: error-controlled configurations: label -> TimeStepOptions.substep_tolerance
+SUBSTEP_TOLERANCES = {"T 0.005 K, phi 2e-4": {"T": 0.005, "phi": 2e-4},
+                      "T 0.02 K, phi 1e-3": {"T": 0.02, "phi": 1e-3}}
+
+
+def substep_full_configs(quick: bool):
+    """Substeps <= 0.02 s by the Newton counts alone against substeps that may grow beyond
+    0.02 s, up to the step (0.25 s), while their error estimate allows, over the whole of
+    Case I."""
+    n, end = SUBSTEP_FULL_SETUP[quick]
+    key = ("substep", n, end)
+    if key not in _REFERENCE:
+        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE, tolerance={})
+    rows = [("substep <= 0.02 s, no error control", dict(n=n, end_time=end, substep=0.02,
+                                                         tolerance={}))]
+    rows += [(f"error control {label}, substep 0.02 s up to the step",
+              dict(n=n, end_time=end, substep=0.02, tolerance=tol))
+             for label, tol in SUBSTEP_TOLERANCES.items()]
+    return rows
+
+
+def substep_full_run(n, end_time, substep, tolerance=None) -> dict:
+    """Errors of d, T, phi, P22 on the line X2 = L_R/2 at the end against substeps
+    <= 0.0025 s."""
+    ref, _, _ = _REFERENCE[("substep", n, end_time)]
+    lines, (steps, substeps), its = _lines(n, end_time, None, substep, tolerance=tolerance)
+    return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
+            "steps": steps, "substeps": substeps,
+            "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
+            "phi_error": float(np.max(np.abs(lines["phi"] - ref["phi"]))),
+            "P22_error": float(np.max(np.abs(lines["P22"] - ref["P22"]))
+                               / np.max(np.abs(ref["P22"]))),
+            "d_max": float(lines["d"].max()), "d_max_reference": float(ref["d"].max()),
+            "its_thermal": its.get("thermal+freezing", 0)}
+
+
+SUBSTEP_FULL_DESCRIPTION = ("Case I over its whole 34.2 s (--quick 24^2, else 40^2): (T, phi) "
+                            "substeps <= 0.02 s against substeps that grow beyond 0.02 s, up "
+                            "to the step, where TimeStepOptions.substep_tolerance allows; "
+                            "errors on "
+                            "the line X2 = L_R/2 at the end against substeps <= 0.0025 s: "
+                            "d (relative to max d), T [K], phi, P22 (relative to max |P22|)")

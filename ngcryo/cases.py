@@ -96,6 +96,13 @@ def initial_phi(distance, L: float = L_R):
 #: largest substep of the (T, phi) block [s]: its Newton fails for steps above ~0.02 s with
 #: these parameters (non-convex incremental potential, kinetic time ~ 1e-2 s)
 THERMAL_SUBSTEP = 0.02
+#: local-error tolerance of a (T, phi) substep beyond THERMAL_SUBSTEP (K, -): while a front
+#: runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
+#: 8e-4-4e-3), so the substeps are those of THERMAL_SUBSTEP; once the sample is frozen
+#: through (T 3e-5 K, phi 6e-10 at 0.02 s) they grow to ~0.12 s (Case I 24^2, whole run:
+#: substeps 1,882 -> 1,288, max d equal to 1e-5, T at the end 0.002 -> 0.084 K from the
+#: 0.0025 s reference; benchmarks/RESULTS.md "case1-substep-full")
+SUBSTEP_TOLERANCE = {"T": 0.005, "phi": 2e-4}
 #: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
 DAMAGE_INCREMENT = 0.005
 #: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
@@ -121,7 +128,8 @@ CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
 
 def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
     """Scene of a representative case with the multirate step control of the cases:
-    (T, phi) substeps of at most ``THERMAL_SUBSTEP``, mechanics and damage steps of at most
+    (T, phi) substeps of ``THERMAL_SUBSTEP``, longer (up to the step) only where their
+    estimated time error is below ``SUBSTEP_TOLERANCE``, mechanics and damage steps of at most
     ``dt`` (default ``default_dt``: 0.25 s, Case IV 0.05 s, never beyond the end time)
     sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
     instants = kw.pop("output_times")
@@ -132,7 +140,8 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
                  groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON,
                  newton_by_field={"mechanics": CASE_MECHANICS_NEWTON},
                  staggered=CASE_STAGGERED,
-                 time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT}), **kw)
+                 time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT},
+                                           substep_tolerance=SUBSTEP_TOLERANCE), **kw)
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),

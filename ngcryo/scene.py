@@ -127,9 +127,12 @@ class TimeStepOptions:
             ``growth`` per solve), so that runs with other solver settings take the same
             substeps (solver and time-step studies).
         substep_tolerance: symbol -> tolerance of the local time error of one (T, phi)
-            substep, e.g. ``{"T": 0.05, "phi": 0.01}`` (K and -): the substep length then
-            also follows an error estimate (see ``Simulation._substeps``); ``scene.substep``
-            stays its cap. Empty (default): lengths from the Newton counts alone.
+            substep, e.g. ``{"T": 0.005, "phi": 2e-4}`` (K and -): substeps may then grow
+            beyond ``scene.substep``, up to ``substep_max``, while backward Euler's
+            estimated local error stays below it (``Simulation._substeps``). Empty
+            (default): at most ``scene.substep``, lengths from the Newton counts alone.
+        substep_max: the largest substep with ``substep_tolerance`` [s]; default (None)
+            the step ``scene.dt``.
     """
 
     cutback: float = 0.5
@@ -140,6 +143,7 @@ class TimeStepOptions:
     predictor: bool = True
     adapt_substeps: bool = True
     substep_tolerance: dict[str, float] = field(default_factory=dict)
+    substep_max: float | None = None
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -154,6 +158,10 @@ class TimeStepOptions:
         if self.dt_min is not None and not (_finite(self.dt_min) and self.dt_min > 0):
             raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be None or a "
                              "finite number > 0")
+        if self.substep_max is not None and not (_finite(self.substep_max)
+                                                 and self.substep_max > 0):
+            raise ValueError(f"TimeStepOptions.substep_max = {self.substep_max!r}: must be "
+                             "None or a finite number > 0")
         for name in ("predictor", "adapt_substeps"):
             require_bool(self, name)
         for name, example in (("target_change", "{'d': 0.005}"),
@@ -411,6 +419,10 @@ class Scene:
             raise ValueError(f"Scene.substep = {h!r} needs a first group without mechanics "
                              f"and damage followed by other groups; Scene.groups gives "
                              f"{[list(g) for g in groups]}")
+        top = self.time_step.substep_max
+        if top is not None and not h <= top <= self.dt:
+            raise ValueError(f"Scene.time_step.substep_max = {top!r}: must lie in "
+                             f"[Scene.substep = {h!r}, dt = {self.dt!r}]")
         first = {sym for name in groups[0] for sym in FIELD_SYMBOLS[name]}
         outside = sorted(set(tolerance) - first)
         if outside:

@@ -46,10 +46,6 @@ from .store import FieldStore
 __all__ = ["Simulation", "StepInfo"]
 
 THREADED_NDOF = 100_000  #: blocks above this size are assembled and factorized in parallel
-#: with ``TimeStepOptions.substep_tolerance`` the run's first (T, phi) substep, which has no
-#: error estimate (no earlier substep), is at most ``scene.substep`` / this; the estimate
-#: of the second one then sets the length
-FIRST_SUBSTEP_DIVISOR = 16
 
 
 @dataclass
@@ -102,7 +98,9 @@ class Simulation:
         self._step_start = None
         self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
         self._substep_retries = 0  # failed (T, phi) substeps in the current step
-        self._substep_pending = None  # (last substep length, state before it) of a try
+        self._substep_pending = None  # last substep length of a try (error control)
+        self.substep_last = None  # of the last accepted step (see _substeps)
+        self._substep_carry = None  # the state before that substep, {symbol: vector}
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -318,17 +316,24 @@ class Simulation:
         on failure (counted in ``_substep_retries``, the step report's ``substep_retries``);
         below ``substep / 1024`` the whole step fails (and is cut).
 
-        With ``time_step.substep_tolerance`` the length also follows the local error of
-        backward Euler, estimated from the linear extrapolation ``w_p`` of the last two
-        substeps (of this step or the last accepted one's, :meth:`_substep_error`): a
-        substep whose estimate exceeds its tolerance is redone shorter (a retry), and the
-        next length is ``h * clamp(0.9 / sqrt(err), cutback, growth)``, never above the
-        Newton rule's.
+        With ``time_step.substep_tolerance`` a substep may also grow beyond
+        ``scene.substep``, up to ``time_step.substep_max`` (default the step), while the
+        local error of backward Euler allows it: the error is estimated from the linear
+        extrapolation of the last two substeps (of this step, or the last step's last ones,
+        kept in ``substep_last`` and ``_substep_carry`` and checkpointed;
+        :meth:`_substep_error`), the next length is ``h * clamp(0.9 / sqrt(err), cutback,
+        growth)`` but not below ``scene.substep`` (nor above the Newton rule's), and a
+        substep longer than ``scene.substep`` whose estimate exceeds its tolerance is redone
+        shorter (a retry). Up to ``scene.substep`` the lengths are those without error
+        control: it only lengthens substeps where the solution has become smooth in time
+        (Case I once frozen through).
         """
         s, ts = self.scene, self.scene.time_step
         block = self.blocks[0]
         symbols = block.symbols
         tolerance = ts.substep_tolerance
+        base = s.substep  # the largest substep without error control
+        cap = (ts.substep_max or s.dt) if tolerance else base
         if self._step_start is None:
             self._step_start = {sym: self.store.gf_old[sym].vec.CreateVector()
                                 for sym in symbols}
@@ -336,15 +341,15 @@ class Simulation:
                                     for sym in symbols}
         for sym in symbols:  # the step's start, for _undo (gf_old moves with the substeps)
             self._step_start[sym].data = self.store.gf_old[sym].vec
-        h = min(self.substep_next, s.substep)
+        h = min(self.substep_next, cap)
         tau, count, iterations, factorizations = t0, 0, 0, 0
         h_prev = None  # length of the last accepted substep (of this step, or see below)
         if tolerance and self.substep_last is not None:  # the last step's last substep
             h_prev = self.substep_last
             for sym in symbols:
                 self._substep_before[sym].data = self._substep_carry[sym]
-        elif tolerance:  # the run's first substep has no estimate: start short
-            h = min(h, s.substep / FIRST_SUBSTEP_DIVISOR)
+        elif tolerance:  # no estimate without an earlier substep
+            h = min(h, base)
         while tau < t1 - 1e-12 * max(t1, 1.0):
             left = t1 - tau
             h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
@@ -361,7 +366,7 @@ class Simulation:
                 self._check_bounds(symbols)
                 err = (self._substep_error(symbols, h_try, h_prev)
                        if tolerance and h_prev is not None else None)
-                if err is not None and err > 1.0:
+                if err is not None and err > 1.0 and h_try > base * (1 + 1e-9):
                     raise ConvergenceError(
                         f"estimated time error {err:.3g} x time_step.substep_tolerance",
                         block.name)
@@ -369,12 +374,13 @@ class Simulation:
                 self._substep_retries += 1
                 for sym in symbols:
                     self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
-                h = h_try * ts.cutback
-                if err is not None and err > 1.0:  # the error rule's length, >= cutback
-                    h = h_try * max(ts.cutback, 0.9 / math.sqrt(err))
-                if h < s.substep / 1024.0:
+                if err is not None and err > 1.0:  # the error rule's length
+                    h = max(base, h_try * max(ts.cutback, 0.9 / math.sqrt(err)))
+                else:
+                    h = h_try * ts.cutback
+                if h < base / 1024.0:
                     raise ConvergenceError(
-                        f"substeps of {block.name} cut below {s.substep / 1024:.3g} s at "
+                        f"substeps of {block.name} cut below {base / 1024:.3g} s at "
                         f"t = {tau:.6g} s: {err_info}", block.name,
                         err_info.history) from err_info
                 continue
@@ -386,12 +392,13 @@ class Simulation:
             tau += h_try
             count += 1
             if rep.iterations <= 4 or not ts.adapt_substeps:
-                h = min(max(h, h_try) * ts.growth, s.substep)
+                h = min(max(h, h_try) * ts.growth, cap)
             elif rep.iterations > 8:
                 h = 0.7 * h_try
-            if err is not None:
-                h = min(h, h_try * min(ts.growth, max(ts.cutback, 0.9 / math.sqrt(
-                    max(err, 1e-12)))))
+            if tolerance:  # beyond base only as far as the error estimate allows
+                h_error = base if err is None else max(base, h_try * min(ts.growth, max(
+                    ts.cutback, 0.9 / math.sqrt(max(err, 1e-12)))))
+                h = min(h, h_error)
         self.substep_next = h
         if tolerance:
             self._substep_pending = h_prev

@@ -192,6 +192,7 @@ TIME_STEP_RULES = {
     "target_change": lambda v: isinstance(v, dict) and all(
         k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
         for k, t in v.items()),
+    "substep_max": lambda v: v is None or _finite_at_least(0.0, strict=True)(v),
     "substep_tolerance": lambda v: isinstance(v, dict) and all(
         k in ("T", "phi", "u", "p", "d") and _finite_at_least(0.0, strict=True)(t)
         for k, t in v.items()),

@@ -9,7 +9,7 @@ Independent truths:
   ``O(sqrt(tol))`` and needs ``O(1 / sqrt(tol))`` substeps: on linear heat conduction a
   quarter of the tolerance halves the error against a run with fixed substeps of 0.005 s
   (80x shorter than the controlled ones on average), and doubles the substeps (measured:
-  1.83 and 1.83);
+  1.83 and 1.74);
 * a checkpoint carries the substep history, so a resumed run takes the uninterrupted
   run's substeps.
 """
@@ -20,7 +20,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from ngsolve import pi, sin, x, y
 
 from ngcryo import Scene, Simulation, checkpoint, representative_cases
@@ -31,13 +30,15 @@ from ngcryo.solvers.newton import NewtonOptions
 SIDE = 10e-3  #: [m]
 T_WALL = 293.0  #: boundary temperature [K], 20 K above T_m: phi stays 1 (no freezing)
 DT, END = 2.0, 20.0  #: steps of the second group (phi) and end time [s]
+BASE = 0.02  #: Scene.substep: the largest substep without error control, the smallest with
 
 
-def _scene(tolerance=None, substep=DT, end_time=END):
+def _scene(tolerance=None, substep=BASE, end_time=END):
     """Heat conduction on a 12^2 square: T = T_WALL on the boundary, initially
     T_WALL + 20 K sin(pi x / L) sin(pi y / L) (decay time L^2 C_v / (2 pi^2 K_R) = 8.7 s), no
     freezing (T > T_m, phi = 1). (T) is the substepped group, phi the second one, so that
-    the substeps meet only backward Euler's own time error."""
+    the substeps meet only backward Euler's own time error; with ``tolerance`` they grow
+    from ``substep`` up to the step DT."""
     scene = Scene(mesh=square_mesh(SIDE, n=12), material=representative_cases(),
                   physics=("thermal", "freezing"), groups=(("thermal",), ("freezing",)),
                   end_time=end_time, dt=DT, substep=substep,

@@ -107,6 +107,7 @@ class Block:
         self.bcs = [bc for bc in bcs if bc.symbol in self.symbols]
         self._bc_masks = [self._mask(bc) for bc in self.bcs]
         self._bc_work = {s: GridFunction(store.spaces[s]) for s in {bc.symbol for bc in self.bcs}}
+        self._bc_fixed: dict = {}  # index of a time-independent BC -> its values on its dofs
         self.gf = GridFunction(self.fes)
         self.reference_norms = None
         self.last_report = NewtonReport()
@@ -135,16 +136,21 @@ class Block:
         if not self.bcs:
             return None
         target = self.gf.vec.FV().NumPy().copy()
-        for bc, mask in zip(self.bcs, self._bc_masks):
-            work = self._bc_work[bc.symbol]  # only its masked dofs are read below
-            value = bc.evaluate(t)
-            if bc.component is not None:
-                vec = [0.0] * self.ctx.mesh.dim
-                vec[bc.component] = value
-                value = CoefficientFunction(tuple(vec))
-            work.Set(value, definedon=self.ctx.mesh.Boundaries(bc.region))
+        for k, (bc, mask) in enumerate(zip(self.bcs, self._bc_masks)):
+            values = self._bc_fixed.get(k)
+            if values is None:
+                work = self._bc_work[bc.symbol]  # only its masked dofs are read below
+                value = bc.evaluate(t)
+                if bc.component is not None:
+                    vec = [0.0] * self.ctx.mesh.dim
+                    vec[bc.component] = value
+                    value = CoefficientFunction(tuple(vec))
+                work.Set(value, definedon=self.ctx.mesh.Boundaries(bc.region))
+                values = work.vec.FV().NumPy()[mask].copy()
+                if not bc.time_dependent:  # the same at every solve (a boundary Set costs
+                    self._bc_fixed[k] = values  # ~25 ms at 200^2, once per (T, phi) substep)
             rg = self.ranges[self.symbols.index(bc.symbol)]
-            target[rg][mask] = work.vec.FV().NumPy()[mask]
+            target[rg][mask] = values
         return target
 
     def load(self) -> None:
