@@ -109,7 +109,7 @@ BENCHMARKS = {
     "case1-solver": (solver_options.configs, solver_options.run, solver_options.DESCRIPTION),
     "case1-substep": (solver_options.substep_configs, solver_options.substep_run,
                       solver_options.SUBSTEP_DESCRIPTION),
-    "case1-substep-full": (solver_options.substep_full_configs, solver_options.substep_full_run,
+    "case1-substep-full": (solver_options.substep_full_configs, solver_options.substep_run,
                            solver_options.SUBSTEP_FULL_DESCRIPTION),
     "case1": (_case1_configs, _case1_run,
               "Case I time stepping (one mesh): max d on the line X2 = L_R/2 against a "

@@ -102,23 +102,32 @@ SUBSTEP_SETUP = {False: (40, 3.0), True: (24, 3.0)}
 SUBSTEP_REFERENCE = 0.0025
 
 
+def _substep_reference(n, end_time) -> None:
+    """The run with substeps <= SUBSTEP_REFERENCE (made once per process, not timed)."""
+    key = ("substep", n, end_time)
+    if key not in _REFERENCE:
+        _REFERENCE[key] = _lines(n, end_time, None, SUBSTEP_REFERENCE, tolerance={})
+
+
 def substep_configs(quick: bool):
     n, end = SUBSTEP_SETUP[quick]
-    key = ("substep", n, end)
-    if key not in _REFERENCE:
-        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE, tolerance={})
+    _substep_reference(n, end)
     return [(f"substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
              dict(n=n, end_time=end, substep=h)) for h in (0.01, 0.02, 0.04, 0.08)]
 
 
-def substep_run(n, end_time, substep) -> dict:
-    """Errors of d, T, phi on the line X2 = L_R/2 against substeps <= 0.0025 s."""
+def substep_run(n, end_time, substep, tolerance=None) -> dict:
+    """Errors of d, T, phi, P22 on the line X2 = L_R/2 at the end against substeps
+    <= 0.0025 s; ``tolerance``: TimeStepOptions.substep_tolerance (None: none)."""
     ref, _, _ = _REFERENCE[("substep", n, end_time)]
-    lines, (steps, substeps), its = _lines(n, end_time, None, substep, tolerance={})
+    lines, (steps, substeps), its = _lines(n, end_time, None, substep,
+                                           tolerance=tolerance or {})
     return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
             "steps": steps, "substeps": substeps,
             "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
             "phi_error": float(np.max(np.abs(lines["phi"] - ref["phi"]))),
+            "P22_error": float(np.max(np.abs(lines["P22"] - ref["P22"]))
+                               / np.max(np.abs(ref["P22"]))),
             "d_max": float(lines["d"].max()), "d_max_reference": float(ref["d"].max()),
             "its_thermal": its.get("thermal+freezing", 0)}
 
@@ -140,32 +149,14 @@ SUBSTEP_TOLERANCES = {"T 0.005 K, phi 2e-4": {"T": 0.005, "phi": 2e-4},
 def substep_full_configs(quick: bool):
     """Substeps <= 0.02 s by the Newton counts alone against substeps that may grow beyond
     0.02 s, up to the step (0.25 s), while their error estimate allows, over the whole of
-    Case I."""
+    Case I (``substep_run`` with a tolerance)."""
     n, end = SUBSTEP_FULL_SETUP[quick]
-    key = ("substep", n, end)
-    if key not in _REFERENCE:
-        _REFERENCE[key] = _lines(n, end, None, SUBSTEP_REFERENCE, tolerance={})
-    rows = [("substep <= 0.02 s, no error control", dict(n=n, end_time=end, substep=0.02,
-                                                         tolerance={}))]
+    _substep_reference(n, end)
+    rows = [("substep <= 0.02 s, no error control", dict(n=n, end_time=end, substep=0.02))]
     rows += [(f"error control {label}, substep 0.02 s up to the step",
               dict(n=n, end_time=end, substep=0.02, tolerance=tol))
              for label, tol in SUBSTEP_TOLERANCES.items()]
     return rows
-
-
-def substep_full_run(n, end_time, substep, tolerance=None) -> dict:
-    """Errors of d, T, phi, P22 on the line X2 = L_R/2 at the end against substeps
-    <= 0.0025 s."""
-    ref, _, _ = _REFERENCE[("substep", n, end_time)]
-    lines, (steps, substeps), its = _lines(n, end_time, None, substep, tolerance=tolerance)
-    return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
-            "steps": steps, "substeps": substeps,
-            "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
-            "phi_error": float(np.max(np.abs(lines["phi"] - ref["phi"]))),
-            "P22_error": float(np.max(np.abs(lines["P22"] - ref["P22"]))
-                               / np.max(np.abs(ref["P22"]))),
-            "d_max": float(lines["d"].max()), "d_max_reference": float(ref["d"].max()),
-            "its_thermal": its.get("thermal+freezing", 0)}
 
 
 SUBSTEP_FULL_DESCRIPTION = ("Case I over its whole 34.2 s (--quick 24^2, else 40^2): (T, phi) "
