@@ -100,7 +100,7 @@ THERMAL_SUBSTEP = 0.02
 #: runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
 #: 8e-4-4e-3), so the substeps are those of THERMAL_SUBSTEP; once the sample is frozen
 #: through (T 3e-5 K, phi 6e-10 at 0.02 s) they grow to ~0.12 s (Case I 24^2, whole run:
-#: substeps 1,882 -> 1,288, max d equal to 1e-5, T at the end 0.002 -> 0.084 K from the
+#: substeps 1,882 -> 1,288, max d equal to 1e-4 relative, T at the end 0.002 -> 0.084 K from the
 #: 0.0025 s reference; benchmarks/RESULTS.md "case1-substep-full")
 SUBSTEP_TOLERANCE = {"T": 0.005, "phi": 2e-4}
 #: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
