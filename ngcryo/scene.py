@@ -22,6 +22,7 @@ from .parameters import Material
 from .solvers.newton import NewtonOptions
 from .solvers.options_check import require_bool
 from .solvers.staggered import StaggeredOptions
+from .store import SYMBOL_FIELD
 
 __all__ = ["PHYSICS", "OUTPUTS", "DisplacementBC", "Pin", "TimeStepOptions", "Scene",
            "PAPER_GROUPS"]
@@ -36,9 +37,6 @@ OUTPUTS = {"T": "thermal", "phi": "freezing", "u": "mechanics", "p": "mechanics"
 PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
 
 SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
-#: the unknowns of each field (mechanics: p only in the mixed formulation)
-FIELD_SYMBOLS = {"thermal": ("T",), "freezing": ("phi",), "mechanics": ("u", "p"),
-                 "damage": ("d",)}
 #: a scene needing more steps than this (end_time / dt) is refused: it would never finish
 MAX_STEPS = 1e9
 #: compile modes of the forms (Scene.compile)
@@ -423,7 +421,7 @@ class Scene:
         if top is not None and not h <= top <= self.dt:
             raise ValueError(f"Scene.time_step.substep_max = {top!r}: must lie in "
                              f"[Scene.substep = {h!r}, dt = {self.dt!r}]")
-        first = {sym for name in groups[0] for sym in FIELD_SYMBOLS[name]}
+        first = {sym for sym, name in SYMBOL_FIELD.items() if name in groups[0]}
         outside = sorted(set(tolerance) - first)
         if outside:
             raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r}: "

@@ -375,7 +375,7 @@ class Simulation:
                 for sym in symbols:
                     self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
                 if err is not None and err > 1.0:  # the error rule's length
-                    h = max(base, h_try * max(ts.cutback, 0.9 / math.sqrt(err)))
+                    h = max(base, h_try * self._error_factor(err))
                 else:
                     h = h_try * ts.cutback
                 if h < base / 1024.0:
@@ -396,13 +396,17 @@ class Simulation:
             elif rep.iterations > 8:
                 h = 0.7 * h_try
             if tolerance:  # beyond base only as far as the error estimate allows
-                h_error = base if err is None else max(base, h_try * min(ts.growth, max(
-                    ts.cutback, 0.9 / math.sqrt(max(err, 1e-12)))))
-                h = min(h, h_error)
+                h = min(h, base if err is None else max(base, h_try * self._error_factor(err)))
         self.substep_next = h
         if tolerance:
             self._substep_pending = h_prev
         return block.name, iterations, factorizations, count
+
+    def _error_factor(self, err: float) -> float:
+        """Next / current substep length from an error estimate (per unit tolerance) of a
+        first-order method: 0.9 / sqrt(err), within [cutback, growth]."""
+        ts = self.scene.time_step
+        return min(ts.growth, max(ts.cutback, 0.9 / math.sqrt(max(err, 1e-12))))
 
     def _substep_error(self, symbols, h: float, h_prev: float) -> float:
         """Largest estimated local error of the backward-Euler substep just solved, per
