@@ -115,7 +115,8 @@ class TimeStepOptions:
             the next step is scaled by ``0.9 * target / change`` (between ``cutback`` and
             ``growth``), so steps are short while damage grows and long once it has
             settled; a step whose change exceeds twice its target is redone shorter.
-            Only for fields outside a substepped first block.
+            A field of a substepped first block counts its change over the whole step
+            (e.g. ``{"phi": 0.2}``: the front's advance per step).
         predictor: start the Newton iteration of a (T, phi) substep from the linear
             extrapolation of the step's last two substeps instead of the last one (fewer
             iterations; the first substep of a step starts from the step's start state).

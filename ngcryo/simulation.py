@@ -237,11 +237,17 @@ class Simulation:
             yield info
 
     def _change_ratio(self) -> float:
-        """Largest (nodal change in this step / ``time_step.target_change``); 0 if unset."""
+        """Largest (nodal change in this step / ``time_step.target_change``); 0 if unset.
+
+        A symbol of the substepped block is measured from the step's start (its ``gf_old``
+        holds only the last substep's start): ``{"phi": 0.2}`` limits how far the front
+        moves within one step of the quasi-static blocks."""
         ratio = 0.0
+        start = self._step_start or {}
         for sym, target in self.scene.time_step.target_change.items():
             if sym in self.store.gf:
-                diff = self.store.gf[sym].vec.FV().NumPy() - self.store.gf_old[sym].vec.FV().NumPy()
+                old = start[sym] if sym in start else self.store.gf_old[sym].vec
+                diff = self.store.gf[sym].vec.FV().NumPy() - old.FV().NumPy()
                 ratio = max(ratio, float(np.max(np.abs(diff), initial=0.0)) / target)
         return ratio
 

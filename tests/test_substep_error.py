@@ -17,6 +17,7 @@ Independent truths:
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -115,3 +116,24 @@ def test_resume_takes_the_uninterrupted_substeps(tmp_path):
     counts = [(i.report.substeps, i.report.substep_retries) for i in resumed.history]
     assert counts == [(i.report.substeps, i.report.substep_retries) for i in ref.history]
     assert max(c for c, _ in counts) > 1  # the tolerance binds: more than one per step
+
+
+def test_target_change_of_a_substepped_field_counts_the_whole_step():
+    """``target_change`` on the substepped T measures the change over the step, not over
+    its last substep: one step of DT = 2 s in 100 substeps of 0.02 s decays the centre's
+    20 K excess by 20 (1 - exp(-2 pi^2 K_R DT / (C_v L^2))) = 4.1 K (the slowest mode,
+    within the 12^2 mesh's and backward Euler's few per cent), 100x the last substep's."""
+    target = 1e3  # measures only (the step is never redone for it)
+    scene = dataclasses.replace(_scene(end_time=DT),
+                                time_step=TimeStepOptions(target_change={"T": target}))
+    sim = Simulation(scene)
+    sim.initialise()
+    start = sim.store.gf["T"].vec.FV().NumPy().copy()
+    info = next(sim.steps())
+    assert info.report.substeps == round(DT / BASE)
+    end = sim.store.gf["T"].vec.FV().NumPy()
+    measured = sim._change_ratio() * target
+    mat = scene.material
+    rate = 2 * math.pi ** 2 * mat.thermal.K_R / (mat.thermal.C_v * SIDE ** 2)
+    assert measured == pytest.approx(float(np.max(np.abs(end - start))), rel=1e-12)
+    assert measured == pytest.approx(20.0 * (1.0 - math.exp(-rate * DT)), rel=0.05)
