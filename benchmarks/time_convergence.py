@@ -1,0 +1,75 @@
+"""Time-step error of max d in Case I: one run per call, printed as one JSON line.
+
+    python -m benchmarks.time_convergence fixed N END DT SUBSTEP [--rtol R]
+    python -m benchmarks.time_convergence adaptive N END [--substep H] [--d-target X]
+                                          [--phi-target Y] [--rtol R]
+
+``fixed``: mechanics/damage steps of DT and (T, phi) substeps of at most SUBSTEP, no
+step or substep control (``target_change = {}``, ``adapt_substeps=False``, no
+``substep_tolerance``), so that runs with other solver tolerances take the same steps.
+``adaptive``: the cases' step control with another largest substep, damage target or an
+added front target (``target_change["phi"]``). ``--rtol`` sets rtol = xtol of the (T, phi)
+block (and, with ``fixed``, of mechanics). The numbers of docs/modelling-choices.md, "Time-
+step error of max d at fine meshes", were made with these runs (benchmarks/RESULTS.md,
+"Ad-hoc runs of session 7").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+
+def _scene(args):
+    import ngcryo.cases as C
+
+    scene = C.case1(n=args.n, end_time=args.end).scene
+    thermal = dataclasses.replace(C.CASE_NEWTON, rtol=args.rtol, xtol=args.rtol)
+    if args.mode == "fixed":
+        mechanics = dataclasses.replace(C.CASE_MECHANICS_NEWTON, rtol=args.rtol, xtol=args.rtol)
+        steps = dataclasses.replace(scene.time_step, target_change={}, adapt_substeps=False,
+                                    substep_tolerance={})
+        return dataclasses.replace(scene, newton=thermal, newton_by_field={"mechanics": mechanics},
+                                   dt=args.dt, substep=args.substep, time_step=steps)
+    targets = {"d": args.d_target, **({"phi": args.phi_target} if args.phi_target else {})}
+    steps = dataclasses.replace(scene.time_step, target_change=targets)
+    return dataclasses.replace(scene, newton=thermal,
+                               newton_by_field={**scene.newton_by_field, "damage": C.CASE_NEWTON},
+                               substep=args.substep, time_step=steps)
+
+
+def main(argv=None) -> dict:
+    import ngcryo.cases as C
+    from ngcryo.simulation import Simulation
+
+    p = argparse.ArgumentParser(prog="python -m benchmarks.time_convergence")
+    p.add_argument("mode", choices=("fixed", "adaptive"))
+    p.add_argument("n", type=int)
+    p.add_argument("end", type=float)
+    p.add_argument("dt", type=float, nargs="?", default=None)
+    p.add_argument("substep_fixed", type=float, nargs="?", default=None)
+    p.add_argument("--substep", type=float, default=C.THERMAL_SUBSTEP)
+    p.add_argument("--d-target", type=float, default=C.DAMAGE_INCREMENT)
+    p.add_argument("--phi-target", type=float, default=None)
+    p.add_argument("--rtol", type=float, default=C.CASE_NEWTON.rtol)
+    args = p.parse_args(argv)
+    if args.mode == "fixed":
+        if args.dt is None or args.substep_fixed is None:
+            p.error("fixed needs DT and SUBSTEP")
+        args.substep = args.substep_fixed
+    sim = Simulation(_scene(args))
+    start = time.perf_counter()
+    history = []
+    for _ in sim.steps():
+        history.append((round(sim.t, 6), float(sim.store.gf["d"].vec.FV().NumPy().max())))
+    out = dict(vars(args), substep_fixed=None, steps=len(history), max_d=history[-1][1],
+               substeps=sum(i.report.substeps for i in sim.history),
+               wall=time.perf_counter() - start, history=history)
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()
