@@ -34,6 +34,19 @@ def configs(quick: bool):
             for tol in (1e-6, 1e-5, 1e-4, 1e-3) for pred in (False, True)]
 
 
+def fixed_steps(scene, substep, rtol, predictor=True, reference=False):
+    """``scene`` on fixed steps (its dt) and substeps of at most ``substep``, no step or
+    substep control, every block's Newton at rtol = xtol = ``rtol`` (``reference``: a fresh
+    tangent every iteration), so that runs with other solver settings take the same steps."""
+    tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
+    newton = dataclasses.replace(scene.newton, **tight)
+    by_field = {k: dataclasses.replace(v, **tight) for k, v in scene.newton_by_field.items()}
+    return dataclasses.replace(
+        scene, substep=substep, newton=newton, newton_by_field=by_field,
+        time_step=dataclasses.replace(scene.time_step, target_change={}, predictor=predictor,
+                                      adapt_substeps=False, substep_tolerance={}))
+
+
 def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
            tolerance=None):
     """Fields on the line X2 = L_R/2 at the end, (steps, substeps), Newton iterations per
@@ -51,15 +64,7 @@ def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
             scene = dataclasses.replace(scene, time_step=dataclasses.replace(
                 scene.time_step, substep_tolerance=tolerance))
     else:
-        tight = dict(rtol=rtol, xtol=rtol, reuse_factorization=not reference)
-        newton = dataclasses.replace(scene.newton, **tight)
-        by_field = {k: dataclasses.replace(v, **tight)
-                    for k, v in scene.newton_by_field.items()}
-        scene = dataclasses.replace(
-            scene, substep=substep, newton=newton, newton_by_field=by_field,
-            time_step=dataclasses.replace(scene.time_step, target_change={},
-                                          predictor=predictor, adapt_substeps=False,
-                                          substep_tolerance={}))
+        scene = fixed_steps(scene, substep, rtol, predictor, reference)
     sim = Simulation(scene)
     its = {}
     steps = substeps = 0

@@ -21,18 +21,17 @@ import dataclasses
 import json
 import time
 
+from .solver_options import fixed_steps
+
 
 def _scene(args):
     import ngcryo.cases as C
 
+    if args.mode == "fixed":
+        return fixed_steps(C.case1(n=args.n, dt=args.dt, end_time=args.end).scene,
+                           args.substep, args.rtol)
     scene = C.case1(n=args.n, end_time=args.end).scene
     thermal = dataclasses.replace(C.CASE_NEWTON, rtol=args.rtol, xtol=args.rtol)
-    if args.mode == "fixed":
-        mechanics = dataclasses.replace(C.CASE_MECHANICS_NEWTON, rtol=args.rtol, xtol=args.rtol)
-        steps = dataclasses.replace(scene.time_step, target_change={}, adapt_substeps=False,
-                                    substep_tolerance={})
-        return dataclasses.replace(scene, newton=thermal, newton_by_field={"mechanics": mechanics},
-                                   dt=args.dt, substep=args.substep, time_step=steps)
     targets = {"d": args.d_target, **({"phi": args.phi_target} if args.phi_target else {})}
     steps = dataclasses.replace(scene.time_step, target_change=targets)
     return dataclasses.replace(scene, newton=thermal,
@@ -59,6 +58,8 @@ def main(argv=None) -> dict:
         if args.dt is None or args.substep_fixed is None:
             p.error("fixed needs DT and SUBSTEP")
         args.substep = args.substep_fixed
+    elif args.dt is not None:
+        p.error(f"adaptive takes no DT ({args.dt:g}); use --substep / --d-target / --phi-target")
     sim = Simulation(_scene(args))
     start = time.perf_counter()
     history = []
