@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from . import checkpoint
-from .cases import CASES, Case
+from .cases import CASES, Case, with_time_resolution
 from .errors import SimulationError
 from .simulation import Simulation
 from .validation.report import TEMP_GLOB, write_csv
@@ -83,8 +83,10 @@ class RunInterrupted(RuntimeError):
             f"run_case(case, {str(self.out)!r}, resume=True)")
 
 
-def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None) -> Case:
-    """Build ``case1`` ... ``case4`` with optional size, step, end time and parameters."""
+def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
+              substep=None, damage_increment=None) -> Case:
+    """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
+    resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`)."""
     if name not in CASES:
         raise ValueError(f"case {name!r}: allowed {sorted(CASES)}")
     kw = dict(overrides or {})
@@ -94,7 +96,7 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None)
         kw["dt"] = dt
     if end_time is not None:
         kw["end_time"] = end_time
-    return CASES[name](**kw)
+    return with_time_resolution(CASES[name](**kw), substep, damage_increment)
 
 
 # -- helpers ---------------------------------------------------------------------------------

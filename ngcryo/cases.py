@@ -36,7 +36,7 @@ from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
 
 __all__ = ["Case", "PiecewiseLinear", "initial_phi", "case1", "case2", "case3", "case4",
-           "CASES", "T_COLD", "L_R"]
+           "with_time_resolution", "CASES", "T_COLD", "L_R"]
 
 L_R = 10e-3  #: reference length of the representative cases [m]
 T_COLD = 193.0  #: boundary temperature of Cases I, II, IV [K] (-80 C)
@@ -142,6 +142,37 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
                  staggered=CASE_STAGGERED,
                  time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT},
                                            substep_tolerance=SUBSTEP_TOLERANCE), **kw)
+
+
+def with_time_resolution(case: Case, substep: float | None = None,
+                         damage_increment: float | None = None) -> Case:
+    """``case`` with another time resolution of the cases' step control (in place; returned).
+
+    ``substep``: largest (T, phi) substep [s] (default ``THERMAL_SUBSTEP`` = 0.02 s), in
+    (0, dt]; ``damage_increment``: wanted largest nodal change of d per mechanics/damage step
+    (default ``DAMAGE_INCREMENT`` = 0.005), in (0, 1]. None keeps the case's value. At fine
+    meshes the defaults leave max d several per cent below its time-converged value (Case I
+    100^2: -9.8 %; substep 0.005 s: -4.5 %; docs/modelling-choices.md, "Time-step error of
+    max d at fine meshes"); these are the two knobs that reduce that error.
+    """
+    scene = case.scene
+    if substep is not None:
+        if not (isinstance(substep, (int, float)) and not isinstance(substep, bool)
+                and np.isfinite(substep) and 0 < substep <= scene.dt):
+            raise ValueError(f"{case.name}: substep = {substep!r}: must be a number of seconds "
+                             f"in (0, dt = {scene.dt!r}]")
+        scene = dataclasses.replace(scene, substep=float(substep))
+    if damage_increment is not None:
+        if not (isinstance(damage_increment, (int, float))
+                and not isinstance(damage_increment, bool)
+                and np.isfinite(damage_increment) and 0 < damage_increment <= 1):
+            raise ValueError(f"{case.name}: damage_increment = {damage_increment!r}: must be "
+                             "a number in (0, 1] (largest change of d per step)")
+        targets = {**scene.time_step.target_change, "d": float(damage_increment)}
+        scene = dataclasses.replace(scene, time_step=dataclasses.replace(
+            scene.time_step, target_change=targets))
+    case.scene = scene
+    return case
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),

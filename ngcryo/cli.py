@@ -28,6 +28,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="cells per side (case1/2) or maxh [m] (case3/4)")
     r.add_argument("--dt", type=float, default=None, help="largest time step [s]")
     r.add_argument("--end-time", type=float, default=None, help="end time [s]")
+    r.add_argument("--substep", type=float, default=None, metavar="H",
+                   help="largest (T, phi) substep [s] (default 0.02; smaller for a "
+                        "time-converged max d at fine meshes, docs/cases.md)")
+    r.add_argument("--damage-increment", type=float, default=None, metavar="X",
+                   help="wanted largest change of d per step (default 0.005)")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override, e.g. --set G_c=1.0 (repeatable)")
     r.add_argument("--overwrite", action="store_true",
@@ -105,8 +110,9 @@ def _resumed_options(args, given: dict) -> dict:
         raise ValueError(f"--resume {args.resume!r}: the checkpoint is of "
                          f"{stored.get('case')!r}, not {args.case!r}")
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
+                      ("substep", "--substep"), ("damage_increment", "--damage-increment"),
                       ("set", "--set")):
-        value = given[key]
+        value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
             raise ValueError(f"{flag} {value!r} differs from the interrupted run's {was}: a "
@@ -146,13 +152,16 @@ def _run(args) -> int:
                          "(0: no time-based checkpoints)")
     options = {"case": args.case, "mesh_size": size, "dt": args.dt, "end_time": args.end_time,
                "set": overrides}
+    for key in ("substep", "damage_increment"):  # only when given: older checkpoints agree
+        if getattr(args, key) is not None:
+            options[key] = getattr(args, key)
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
     else:
         out = args.out or f"results/{args.case}"
     case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
-                     options["set"])
+                     options["set"], options.get("substep"), options.get("damage_increment"))
     wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

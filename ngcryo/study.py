@@ -95,6 +95,9 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "mesh_size": ("size", ALL_CASES, "cells per side (case1/2, int >= 2) or maxh [m] (case3/4)"),
     "dt": ("positive", ALL_CASES, "largest time step [s]"),
     "end_time": ("positive", ALL_CASES, "simulated end time [s]"),
+    "substep": ("positive", ALL_CASES, "largest (T, phi) substep [s] (default 0.02)"),
+    "damage_increment": ("fraction", ALL_CASES,
+                         "wanted largest change of d per step (default 0.005)"),
     "period": ("positive", ("case3",), "freeze-thaw period [s] of case3"),
     "boundary_temperature": ("positive", SQUARE_CASES,
                              "constant boundary temperature [K] (default 193 K)"),
@@ -210,7 +213,8 @@ def build_case(inputs: dict):
     if "cooling_rate" in inputs:
         kw["boundary_temperature"] = cooling_ramp(inputs["T_warm"], inputs["T_cold"],
                                                   inputs["cooling_rate"], inputs["hold_time"])
-    return make_case(name, inputs.get("mesh_size"), inputs.get("dt"), inputs.get("end_time"), kw)
+    return make_case(name, inputs.get("mesh_size"), inputs.get("dt"), inputs.get("end_time"), kw,
+                     inputs.get("substep"), inputs.get("damage_increment"))
 
 
 def _one_line(err) -> str:
@@ -674,6 +678,8 @@ def _coerce(where: str, name: str, value, case: str | None):
         raise StudyError(f"{where} = {value!r}: must be > 0 ({RUN_PARAMETERS[name][2]})")
     if kind == "nonnegative" and value < 0:
         raise StudyError(f"{where} = {value!r}: must be >= 0 ({RUN_PARAMETERS[name][2]})")
+    if kind == "fraction" and not 0 < value <= 1:
+        raise StudyError(f"{where} = {value!r}: must be in (0, 1] ({RUN_PARAMETERS[name][2]})")
     return value
 
 

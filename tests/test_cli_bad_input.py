@@ -102,6 +102,12 @@ INPROCESS_CASES = [
                                                    r"\[-0\.5, 0\.5\]"]),
     ("set model name", ["--set", "model=mooney"], [r"ElasticParameters\.model = 'mooney'",
                                                     r"'neo-hookean' or 'linear'"]),
+    ("substep negative", ["--substep", "-1"], [r"substep = -1\.0", r"\(0, dt = 0\.01\]"]),
+    ("substep beyond dt", ["--substep", "0.02"], [r"substep = 0\.02", r"dt = 0\.01"]),
+    ("substep nan", ["--substep", "nan"], [r"substep = nan"]),
+    ("damage increment 0", ["--damage-increment", "0"], [r"damage_increment = 0\.0",
+                                                          r"\(0, 1\]"]),
+    ("damage increment inf", ["--damage-increment", "inf"], [r"damage_increment = inf"]),
     ("checkpoint every 0", ["--checkpoint-every", "0"], [r"--checkpoint-every 0", r">= 1"]),
     ("checkpoint wall < 0", ["--checkpoint-wall", "-1"], [r"--checkpoint-wall -1\.0"]),
 ]

@@ -18,7 +18,8 @@ import pytest
 
 from ngcryo import __version__
 from ngcryo.cli import main
-from ngcryo.study import ResultsTable, Study, StudyError, cooling_ramp, load_results, run_hash
+from ngcryo.study import (ResultsTable, Study, StudyError, build_case, cooling_ramp,
+                          load_results, run_hash)
 
 TINY = {"mesh_size": 8, "dt": 0.02, "end_time": 0.1}
 
@@ -47,6 +48,9 @@ BAD = [
     ("[fixed]\nmesh_size = 12.5\n", r"fixed.mesh_size = 12.5: must be an integer >= 2"),
     ("[fixed]\nG_c = -1.0\n", r"DamageParameters.G_c = -1.0: must be > 0"),
     ("[fixed]\ndt = 0\n", r"fixed.dt = 0.0: must be > 0"),
+    ("[fixed]\nsubstep = -0.01\n", r"fixed.substep = -0.01: must be > 0"),
+    ("[axes]\ndamage_increment = [0.001, 2.0]\n",
+     r"axes.damage_increment = 2.0: must be in \(0, 1\]"),
     ('case = "case3"\n[fixed]\ncooling_rate = 10.0\n',
      r"cooling_rate applies to case1, case2 only, not to case3"),
     ("[fixed]\nT_cold = 200.0\n", r"need cooling_rate"),
@@ -271,3 +275,16 @@ def test_plot_metric(tmp_path):
     assert "1 failed" in fig.axes[0].get_title()
     with pytest.raises(ValueError, match="no ok run"):
         plot_metric(rows, "cooling_rate", "freeze_time")
+
+
+def test_time_resolution_is_a_run_input_only_when_given(tmp_path):
+    """``substep`` / ``damage_increment`` reach the scene; a study without them keeps the
+    hash it had before they existed (they are not filled in as defaults)."""
+    plain = Study("case1", fixed={"mesh_size": 4, "end_time": 0.1}).runs()[0]
+    assert "substep" not in plain.inputs and "damage_increment" not in plain.inputs
+    fine = Study("case1", fixed={"mesh_size": 4, "end_time": 0.1, "substep": 0.005,
+                                 "damage_increment": 0.001}).runs()[0]
+    assert fine.hash != plain.hash
+    scene = build_case(fine.inputs).scene
+    assert scene.substep == 0.005 and scene.time_step.target_change["d"] == 0.001
+    assert build_case(plain.inputs).scene.substep == 0.02

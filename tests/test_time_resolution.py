@@ -1,0 +1,103 @@
+"""The time resolution of the cases' step control: ``with_time_resolution`` and the CLI's
+``--substep`` / ``--damage-increment`` (docs/modelling-choices.md, "Time-step error of max d
+at fine meshes": these are the knobs that make a fine-mesh case time-converged).
+
+Truths: the (T, phi) fields converge at least at first order (backward Euler) as the largest
+substep is halved, against a run with a 16x shorter substep on the same mesh; the step
+control keeps each step's nodal change of d within the redo threshold (2x the increment)
+except at its floor dt_max/64 (``Simulation.steps``); a resumed run keeps its options.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ngcryo import cli
+from ngcryo.cases import DAMAGE_INCREMENT, THERMAL_SUBSTEP, case1, with_time_resolution
+from ngcryo.simulation import Simulation
+
+
+def _final_fields(substep=None, damage_increment=None, n=8, end=0.1, dt=None):
+    case = with_time_resolution(case1(n=n, end_time=end, dt=dt), substep, damage_increment)
+    sim = Simulation(case.scene)
+    sim.run()
+    return sim, {s: sim.store.gf[s].vec.FV().NumPy().copy() for s in ("T", "phi")}
+
+
+def test_substep_converges_at_first_order_or_better():
+    """max |T - T_ref| and max |phi - phi_ref| at t = 0.1 s fall by >= 2^0.8 per halving of
+    the largest substep 0.02 -> 0.01 -> 0.005 s (measured: T 9.3e-3, 2.7e-3, 4.3e-4 K)."""
+    _, ref = _final_fields(THERMAL_SUBSTEP / 16)
+    errors = {s: [] for s in ref}
+    for h in (THERMAL_SUBSTEP, THERMAL_SUBSTEP / 2, THERMAL_SUBSTEP / 4):
+        _, got = _final_fields(h)
+        for s in ref:
+            errors[s].append(float(np.max(np.abs(got[s] - ref[s]))))
+    print("errors against substep 0.00125 s:", errors)
+    for s, e in errors.items():
+        orders = [math.log2(a / b) for a, b in zip(e, e[1:])]
+        assert min(orders) >= 0.8, (s, e, orders)
+
+
+def test_damage_increment_bounds_the_change_of_d_per_step():
+    """With damage_increment 0.002 every accepted step changes d by at most 2 x 0.002 at any
+    node (a larger change is redone shorter), except steps at the floor dt_max/64; and it
+    takes more steps than the default 0.005."""
+    increment = 0.002
+    case = with_time_resolution(case1(n=4, end_time=0.06, dt=0.03), damage_increment=increment)
+    assert case.scene.time_step.target_change["d"] == increment
+    sim = Simulation(case.scene)
+    sim.initialise()
+    before = sim.store.gf["d"].vec.FV().NumPy().copy()
+    floor = case.scene.dt / 64
+    checked = 0
+    for info in sim.steps():
+        now = sim.store.gf["d"].vec.FV().NumPy().copy()
+        change = float(np.max(np.abs(now - before)))
+        if info.dt > floor * (1 + 1e-9):
+            assert change <= 2 * increment, (info.step, info.dt, change)
+            checked += 1
+        before = now
+    assert checked >= 5
+    default = Simulation(case1(n=4, end_time=0.06, dt=0.03).scene)
+    default.run()
+    assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
+
+
+@pytest.mark.parametrize("kwargs, pattern", [
+    ({"substep": 0.0}, r"case1: substep = 0\.0: must be a number of seconds in \(0, dt = 0\.1\]"),
+    ({"substep": 0.2}, r"substep = 0\.2"),
+    ({"substep": float("nan")}, r"substep = nan"),
+    ({"substep": True}, r"substep = True"),
+    ({"damage_increment": 1.5}, r"damage_increment = 1\.5: must be a number in \(0, 1\]"),
+    ({"damage_increment": -0.01}, r"damage_increment = -0\.01"),
+])
+def test_with_time_resolution_refuses_bad_values(kwargs, pattern):
+    case = case1(n=2, end_time=0.1)
+    scene = case.scene
+    with pytest.raises(ValueError, match=pattern):
+        with_time_resolution(case, **kwargs)
+    assert case.scene is scene  # nothing changed half-way
+
+
+def test_cli_records_the_time_resolution_and_resume_keeps_it(tmp_path, capsys):
+    """``ngcryo run --substep --damage-increment``: the run options in the checkpoint hold
+    them; ``--resume`` with another ``--substep`` is refused by name (exit 2)."""
+    out = tmp_path / "run"
+    argv = ["run", "case1", "--mesh-size", "4", "--end-time", "0.02", "--no-progress",
+            "--substep", "0.005", "--damage-increment", "0.004"]
+    assert cli.main(argv + ["--out", str(out)]) == 0
+    meta = json.loads((out / "checkpoint" / "checkpoint.json").read_text())
+    run = meta["extra"]["run"]
+    assert (run["substep"], run["damage_increment"]) == (0.005, 0.004)
+    fingerprint = json.dumps(meta)
+    assert '"substep": 0.005' in fingerprint
+    capsys.readouterr()
+    status = cli.main(["run", "case1", "--resume", str(out), "--substep", "0.01"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert "--substep 0.01 differs from the interrupted run's 0.005" in err
