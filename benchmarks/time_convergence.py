@@ -1,8 +1,8 @@
 """Time-step error of max d in Case I: one run per call, printed as one JSON line.
 
-    python -m benchmarks.time_convergence fixed N END DT SUBSTEP [--rtol R]
+    python -m benchmarks.time_convergence fixed N END DT SUBSTEP [--rtol R] [--scheme S]
     python -m benchmarks.time_convergence adaptive N END [--substep H] [--d-target X]
-                                          [--phi-target Y] [--rtol R]
+                                          [--phi-target Y] [--rtol R] [--scheme S]
 
 ``fixed``: mechanics/damage steps of DT and (T, phi) substeps of at most SUBSTEP, no
 step or substep control (``target_change = {}``, ``adapt_substeps=False``, no
@@ -11,7 +11,8 @@ step or substep control (``target_change = {}``, ``adapt_substeps=False``, no
 added front target (``target_change["phi"]``). ``--rtol`` sets rtol = xtol of the (T, phi)
 block (and, with ``fixed``, of mechanics). The numbers of docs/modelling-choices.md, "Time-
 step error of max d at fine meshes", were made with these runs (benchmarks/RESULTS.md,
-"Ad-hoc runs of session 7").
+"Ad-hoc runs of session 7"). ``--scheme``: the (T, phi) substeps' time discretization
+(``TimeStepOptions.substep_scheme``: backward-euler, the default, or bdf2).
 """
 
 from __future__ import annotations
@@ -25,6 +26,12 @@ from .solver_options import fixed_steps
 
 
 def _scene(args):
+    scene = _resolution(args)
+    return dataclasses.replace(scene, time_step=dataclasses.replace(
+        scene.time_step, substep_scheme=args.scheme))
+
+
+def _resolution(args):
     import ngcryo.cases as C
 
     if args.mode == "fixed":
@@ -53,6 +60,7 @@ def main(argv=None) -> dict:
     p.add_argument("--d-target", type=float, default=C.DAMAGE_INCREMENT)
     p.add_argument("--phi-target", type=float, default=None)
     p.add_argument("--rtol", type=float, default=C.CASE_NEWTON.rtol)
+    p.add_argument("--scheme", choices=("backward-euler", "bdf2"), default="backward-euler")
     args = p.parse_args(argv)
     if args.mode == "fixed":
         if args.dt is None or args.substep_fixed is None:

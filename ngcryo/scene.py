@@ -39,6 +39,8 @@ PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
 SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
 #: a scene needing more steps than this (end_time / dt) is refused: it would never finish
 MAX_STEPS = 1e9
+#: time discretizations of the substepped first block (TimeStepOptions.substep_scheme)
+SUBSTEP_SCHEMES = ("backward-euler", "bdf2")
 #: compile modes of the forms (Scene.compile)
 COMPILE_MODES = ("auto", "fast", "real", "none")
 #: above this many unknowns (all fields) ``compile="auto"`` builds the forms as C++
@@ -132,6 +134,11 @@ class TimeStepOptions:
             (default): at most ``scene.substep``, lengths from the Newton counts alone.
         substep_max: the largest substep with ``substep_tolerance`` [s]; default (None)
             the step ``scene.dt``.
+        substep_scheme: time discretization of the substepped first block:
+            ``"backward-euler"`` (default) or ``"bdf2"``, the variable-step two-step
+            backward differentiation formula (second order; its first substep, and the
+            first after a restart without history, is backward Euler). Needs
+            ``Scene.substep``. See ``Simulation._substeps``.
     """
 
     cutback: float = 0.5
@@ -143,6 +150,7 @@ class TimeStepOptions:
     adapt_substeps: bool = True
     substep_tolerance: dict[str, float] = field(default_factory=dict)
     substep_max: float | None = None
+    substep_scheme: str = "backward-euler"
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -163,6 +171,9 @@ class TimeStepOptions:
                              "None or a finite number > 0")
         for name in ("predictor", "adapt_substeps"):
             require_bool(self, name)
+        if self.substep_scheme not in SUBSTEP_SCHEMES:
+            raise ValueError(f"TimeStepOptions.substep_scheme = {self.substep_scheme!r}: "
+                             f"allowed {list(SUBSTEP_SCHEMES)}")
         for name, example in (("target_change", "{'d': 0.005}"),
                               ("substep_tolerance", "{'T': 0.05, 'phi': 0.01}")):
             values = getattr(self, name)
@@ -406,6 +417,10 @@ class Scene:
             if tolerance:
                 raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r} "
                                  "needs multirate substeps, but Scene.substep = None")
+            if self.time_step.substep_scheme != "backward-euler":
+                raise ValueError(f"Scene.time_step.substep_scheme = "
+                                 f"{self.time_step.substep_scheme!r} needs multirate "
+                                 "substeps, but Scene.substep = None")
             return
         if not (_finite(h) and 0 < h <= self.dt):
             raise ValueError(f"Scene.substep = {h!r}: must be None or a number in "

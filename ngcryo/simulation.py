@@ -80,6 +80,10 @@ class Simulation:
         self.fields = self._make_fields()
         self.ctx.extras["fields"] = self.fields
         self.store = FieldStore(mesh, self.fields, self.ctx)
+        self._bdf2 = scene.time_step.substep_scheme == "bdf2"
+        if self._bdf2:  # before the blocks build their forms
+            self.store.enable_two_step([sym for f in scene.resolved_groups()[0]
+                                        for sym in self.fields[f].symbols])
         bcs = self._dirichlet_bcs()
         fixed = self._pinned_dofs()
         self.compile = _compile_mode(scene.compile, self.store)
@@ -338,6 +342,7 @@ class Simulation:
         block = self.blocks[0]
         symbols = block.symbols
         tolerance = ts.substep_tolerance
+        history = bool(tolerance) or self._bdf2  # the last substep carried across steps
         base = s.substep  # the largest substep without error control
         cap = (ts.substep_max or s.dt) if tolerance else base
         if self._step_start is None:
@@ -350,7 +355,7 @@ class Simulation:
         h = min(self.substep_next, cap)
         tau, count, iterations, factorizations = t0, 0, 0, 0
         h_prev = None  # length of the last accepted substep (of this step, or see below)
-        if tolerance and self.substep_last is not None:  # the last step's last substep
+        if history and self.substep_last is not None:  # the last step's last substep
             h_prev = self.substep_last
             for sym in symbols:
                 self._substep_before[sym].data = self._substep_carry[sym]
@@ -359,7 +364,7 @@ class Simulation:
         while tau < t1 - 1e-12 * max(t1, 1.0):
             left = t1 - tau
             h_try = left / math.ceil(left / h - 1e-9)  # equal substeps up to t1
-            self.dt.Set(h_try)
+            self._set_time_level(symbols, h_try, h_prev)
             self.time.Set(tau + h_try)
             block.refresh_tangent()  # fresh tangent per substep (see above)
             if h_prev is not None and s.time_step.predictor:
@@ -391,7 +396,7 @@ class Simulation:
                         err_info.history) from err_info
                 continue
             for sym in symbols:
-                if s.time_step.predictor or tolerance:
+                if s.time_step.predictor or history:
                     self._substep_before[sym].data = self.store.gf_old[sym].vec
                 self.store.gf_old[sym].vec.data = self.store.gf[sym].vec
             h_prev = h_try
@@ -404,9 +409,34 @@ class Simulation:
             if tolerance:  # beyond base only as far as the error estimate allows
                 h = min(h, base if err is None else max(base, h_try * self._error_factor(err)))
         self.substep_next = h
-        if tolerance:
+        if history:
             self._substep_pending = h_prev
+        self._set_time_level(symbols, t1 - t0, None)  # the quasi-static blocks' step
         return block.name, iterations, factorizations, count
+
+    def _set_time_level(self, symbols, h: float, h_prev: float | None) -> None:
+        """Step parameters of a substep of length ``h`` after one of ``h_prev`` (None: no
+        earlier level, backward Euler). Backward Euler: dt = h. BDF2
+        (``time_step.substep_scheme``, :class:`~ngcryo.physics.base.TwoStepState`):
+        omega = h / h_prev, a0 = (1 + 2 omega)/(1 + omega), dt = h / a0, old level
+        (1 + omega)/a0 w_n - omega^2/((1 + omega) a0) w_{n-1}, with w_{n-1} the state
+        before the last substep (``_substep_before``)."""
+        if not self._bdf2:
+            self.dt.Set(h)
+            return
+        c_now, c_before = self.store.two_step
+        if h_prev is None:
+            self.dt.Set(h)
+            c_now.Set(1.0)
+            c_before.Set(0.0)
+            return
+        omega = h / h_prev
+        a0 = (1.0 + 2.0 * omega) / (1.0 + omega)
+        self.dt.Set(h / a0)
+        c_now.Set((1.0 + omega) / a0)
+        c_before.Set(omega * omega / ((1.0 + omega) * a0))
+        for sym in symbols:
+            self.store.gf_before_old[sym].vec.data = self._substep_before[sym]
 
     def _error_factor(self, err: float) -> float:
         """Next / current substep length from an error estimate (per unit tolerance) of a

@@ -6,9 +6,9 @@ here, and writes its own back after solving (``ngcryo.solvers.block``).
 
 from __future__ import annotations
 
-from ngsolve import CoefficientFunction, GridFunction, Grad
+from ngsolve import CoefficientFunction, GridFunction, Grad, Parameter
 
-from .physics.base import Context, State
+from .physics.base import Context, State, TwoStepState
 
 __all__ = ["FieldStore", "inactive_value", "SYMBOL_FIELD"]
 
@@ -45,22 +45,38 @@ class FieldStore:
             self.spaces.update(f.spaces(mesh))
         self.gf = {s: GridFunction(V, name=s) for s, V in self.spaces.items()}
         self.gf_old = {s: GridFunction(V, name=s + "_old") for s, V in self.spaces.items()}
+        self.gf_before_old = {}  # the level before gf_old, of two-step symbols (BDF2)
+        self.two_step = None  # (c_now, c_before) Parameters of TwoStepState, when enabled
 
+    def enable_two_step(self, symbols) -> None:
+        """Give ``symbols`` a second old level (``gf_before_old``): their old state becomes a
+        :class:`~ngcryo.physics.base.TwoStepState` with coefficients ``two_step``
+        (initially backward Euler: 1, 0). Call before any block builds its forms."""
+        for s in symbols:
+            self.gf_before_old[s] = GridFunction(self.spaces[s], name=s + "_before_old")
+        self.two_step = (Parameter(1.0), Parameter(0.0))
     @property
     def symbols(self):
         return tuple(self.spaces)
 
-    def _value(self, symbol: str, old: bool):
+    def _value(self, symbol: str, level):
         if symbol in self.gf:
-            return (self.gf_old if old else self.gf)[symbol]
+            return level[symbol]
         return inactive_value(symbol, self.ctx)
 
     def state(self, trials: dict | None = None, old: bool = False) -> State:
-        """State with ``trials`` (symbol -> trial function) replacing those GridFunctions."""
+        """State with ``trials`` (symbol -> trial function) replacing those GridFunctions;
+        ``old``: of the previous time level (two levels combined for two-step symbols)."""
+        if old and self.two_step is not None:
+            before = {**self.gf_old, **self.gf_before_old}
+            return TwoStepState(self._level(self.gf_old), self._level(before), *self.two_step)
+        return self._level(self.gf_old if old else self.gf, trials or {})
+
+    def _level(self, level: dict, trials: dict | None = None) -> State:
         trials = trials or {}
         values, grads = {}, {}
         for s in SYMBOL_FIELD:
-            v = trials.get(s, self._value(s, old))
+            v = trials.get(s, self._value(s, level))
             values[s] = v
             grads[s] = Grad(v) if (s in trials or s in self.gf) else None
         return State(values, grads)

@@ -19,7 +19,7 @@ from typing import Any
 
 from ngsolve import CoefficientFunction, FESpace, Parameter
 
-__all__ = ["State", "Context", "Field"]
+__all__ = ["State", "TwoStepState", "Context", "Field"]
 
 
 @dataclass
@@ -37,6 +37,39 @@ class State:
 
     def __contains__(self, symbol: str) -> bool:
         return symbol in self.values
+
+    def combine(self, function):
+        """``function(state)`` of the previous time level; a two-step scheme's old state
+        (:class:`TwoStepState`) combines its levels instead. Time-difference terms that are
+        nonlinear in the old state (the entropy of the latent term) go through this."""
+        return function(self)
+
+
+class TwoStepState(State):
+    """Old state of a two-step scheme (BDF2): ``w_old = c_now w_n - c_before w_{n-1}``.
+
+    Variable-step BDF2, w' ~ (a0 w - a1 w_n + a2 w_{n-1}) / h with omega = h / h_prev,
+    a0 = (1 + 2 omega)/(1 + omega), a1 = 1 + omega, a2 = omega^2 / (1 + omega), is the
+    backward-Euler difference (w - w_old) / (h / a0) with c_now = a1 / a0 and
+    c_before = a2 / a0 (``Parameter``s set per substep; c_now = 1, c_before = 0 is backward
+    Euler). Every old value, gradient and :meth:`combine` is this combination, so a field
+    written for backward Euler with ``dt = h / a0`` becomes BDF2 unchanged.
+    """
+
+    def __init__(self, now: State, before: State, c_now, c_before):
+        self.now, self.before = now, before
+        self.c_now, self.c_before = c_now, c_before
+        values = {s: self._mix(now.values[s], before.values[s]) for s in now.values}
+        grads = {s: (None if now.gradients[s] is None or before.gradients[s] is None
+                     else self._mix(now.gradients[s], before.gradients[s]))
+                 for s in now.gradients}
+        super().__init__(values, grads)
+
+    def _mix(self, a, b):
+        return self.c_now * a - self.c_before * b
+
+    def combine(self, function):
+        return self._mix(function(self.now), function(self.before))
 
 
 @dataclass

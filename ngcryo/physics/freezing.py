@@ -7,7 +7,8 @@ written as the backward-Euler incremental potential
     Pi(phi) = (phi - phi_old)^2 / (2 M dt) + f0 g(phi) + Delta f(T) p(phi)
               + beta/2 |grad phi|^2 + psi_el(F, phi, T, d),
 
-whose stationarity in phi is the equation above: the elastic energy's derivative at fixed F
+whose stationarity in phi is the equation above (with BDF2 substeps, phi_old is the
+two-level combination of :class:`~ngcryo.physics.base.TwoStepState` and dt = h/a0): the elastic energy's derivative at fixed F
 is exactly the paper's mechanical coupling pbar dJ^ph/dphi (paper eq. stress_power_alternative),
 so the coupling term comes from NGSolve's differentiation of the same psi_el that mechanics
 minimizes -- of its phi-dependent part (``MechanicsField.phase_energy``), which differs from

@@ -9,6 +9,11 @@ Discretization of the latent term: T (s(phi) - s(phi_old)) / dt, i.e. the latent
 T L/T_m p'(phi) phi_dot in the discrete chain-rule form (p(phi) - p(phi_old)) / dt. It is
 exact for the heat released when the front crosses a point, whatever the step, which keeps
 the Stefan front speed independent of dt; the p'(phi) (phi - phi_old) form is not.
+With BDF2 substeps (``TimeStepOptions.substep_scheme``) ``old`` is a two-level
+:class:`~ngcryo.physics.base.TwoStepState` and ``dt`` the effective step h/a0: the capacity
+term takes the combined T, the latent term the same combination of the two levels' entropies
+(``old.combine``), i.e. BDF2 applied to s itself, which keeps the discrete chain rule's
+telescoping over a run of equal substeps.
 Capacity and latent terms are mass-lumped (vertex quadrature, ``lumped=True``), so that the
 discrete heat equation obeys a maximum principle (no undershoot below the boundary
 temperature next to a cold wall).
@@ -65,7 +70,8 @@ class ThermalField(Field):
         terms = {"capacity": (th.C_v * (T - old["T"]) / ctx.dt * v, local),
                  "conduction": (th.K_R * state.grad("T") * Grad(v), dx)}
         if "freezing" in ctx.active or self.thermoelastic:
-            latent = T * (self._entropy(state, ctx) - self._entropy(old, ctx)) / ctx.dt * v
+            old_entropy = old.combine(lambda level: self._entropy(level, ctx))
+            latent = T * (self._entropy(state, ctx) - old_entropy) / ctx.dt * v
             terms["latent"] = (latent, local)
         return terms
 
