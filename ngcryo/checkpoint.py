@@ -134,8 +134,9 @@ def fingerprint(sim) -> dict:
         "time_step": _plain(s.time_step),
         "substep": _plain(getattr(s, "substep", None)),
     }
-    if fp["time_step"].get("substep_scheme") == "backward-euler":  # the default: older
-        del fp["time_step"]["substep_scheme"]  # checkpoints (without it) stay readable
+    for key, default in (("substep_scheme", "backward-euler"), ("sample_history", False)):
+        if fp["time_step"].get(key) == default:  # older checkpoints (without it) stay
+            del fp["time_step"][key]  # readable
     if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
         fp["newton_by_field"] = _plain(dict(s.newton_by_field))
     if "damage" in sim.fields:

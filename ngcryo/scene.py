@@ -139,6 +139,12 @@ class TimeStepOptions:
             backward differentiation formula (second order; its first substep, and the
             first after a restart without history, is backward Euler). Needs
             ``Scene.substep``. See ``Simulation._substeps``.
+        sample_history: with damage and multirate substeps, the history H = max psi_0 also
+            takes psi_0 at the end of every (T, phi) substep inside a step, with the
+            displacement interpolated linearly in time between the step's two mechanics
+            solutions (``DamageField.update_history``); default False: at the step's end
+            only. The stress spike of a node that freezes within a step is then not missed
+            between two mechanics solves.
     """
 
     cutback: float = 0.5
@@ -151,6 +157,7 @@ class TimeStepOptions:
     substep_tolerance: dict[str, float] = field(default_factory=dict)
     substep_max: float | None = None
     substep_scheme: str = "backward-euler"
+    sample_history: bool = False
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -169,7 +176,7 @@ class TimeStepOptions:
                                                  and self.substep_max > 0):
             raise ValueError(f"TimeStepOptions.substep_max = {self.substep_max!r}: must be "
                              "None or a finite number > 0")
-        for name in ("predictor", "adapt_substeps"):
+        for name in ("predictor", "adapt_substeps", "sample_history"):
             require_bool(self, name)
         if self.substep_scheme not in SUBSTEP_SCHEMES:
             raise ValueError(f"TimeStepOptions.substep_scheme = {self.substep_scheme!r}: "
@@ -420,6 +427,9 @@ class Scene:
             if self.time_step.substep_scheme != "backward-euler":
                 raise ValueError(f"Scene.time_step.substep_scheme = "
                                  f"{self.time_step.substep_scheme!r} needs multirate "
+                                 "substeps, but Scene.substep = None")
+            if self.time_step.sample_history:
+                raise ValueError("Scene.time_step.sample_history = True needs multirate "
                                  "substeps, but Scene.substep = None")
             return
         if not (_finite(h) and 0 < h <= self.dt):

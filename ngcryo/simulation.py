@@ -352,6 +352,10 @@ class Simulation:
                                     for sym in symbols}
         for sym in symbols:  # the step's start, for _undo (gf_old moves with the substeps)
             self._step_start[sym].data = self.store.gf_old[sym].vec
+        # (not in the first step: u at t = 0 is not in equilibrium with the initial state)
+        samples = ([] if ts.sample_history and "damage" in self.fields and self.step_count
+                   else None)
+        self.ctx.extras["history_samples"] = samples  # states inside the step, for H
         h = min(self.substep_next, cap)
         tau, count, iterations, factorizations = t0, 0, 0, 0
         h_prev = None  # length of the last accepted substep (of this step, or see below)
@@ -402,6 +406,10 @@ class Simulation:
             h_prev = h_try
             tau += h_try
             count += 1
+            if samples is not None and tau < t1 - 1e-12 * max(t1, 1.0):  # (the end: the step)
+                samples.append(((tau - t0) / (t1 - t0),
+                                {sym: self.store.gf[sym].vec.FV().NumPy().copy()
+                                 for sym in symbols}))
             if rep.iterations <= 4 or not ts.adapt_substeps:
                 h = min(max(h, h_try) * ts.growth, cap)
             elif rep.iterations > 8:

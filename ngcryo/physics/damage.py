@@ -55,22 +55,45 @@ class DamageField(Field):
             state["d"], dmg) * self.history
 
     def before_solve(self, store, ctx: Context) -> bool:
-        """Update H from the current undegraded elastic energy; skip if H did not grow."""
+        """Update H from the current undegraded elastic energy (and, with
+        ``ctx.extras["history_samples"]``, at the substep instants inside the step); skip
+        if H did not grow."""
         if "mechanics" not in ctx.active:
             return False
         if self._psi0 is None:
             self._psi0 = ctx.extras["fields"]["mechanics"].undegraded_energy(
                 store.state(), ctx).Compile()
-        return self.update_history(self._psi0) > 0.0
+        return self.update_history(self._psi0, store,
+                                   ctx.extras.get("history_samples")) > 0.0
 
     def after_solve(self, store, ctx: Context) -> None:
         self.enforce_irreversibility(store.gf["d"], store.gf_old["d"])
 
-    def update_history(self, psi0) -> float:
-        """H = max(H_old, psi_0) pointwise at the quadrature points; returns max H growth."""
+    def update_history(self, psi0, store=None, samples=None) -> float:
+        """H = max(H_old, psi_0) pointwise at the quadrature points; returns max H growth.
+
+        ``samples``: [(theta, {symbol: values})] of states inside the step, at the fraction
+        theta of it (the (T, phi) substep ends, ``TimeStepOptions.sample_history``): psi_0
+        is also taken there, with those values and u = u_old + theta (u - u_old), the
+        displacement linear in time between the step's mechanics solutions; the fields are
+        restored afterwards."""
         work = GridFunction(self._irs)
         work.Interpolate(psi0)
-        new = np.maximum(self.history_old.vec.FV().NumPy(), work.vec.FV().NumPy())
+        peak = work.vec.FV().NumPy().copy()
+        if samples:
+            current = {s: store.gf[s].vec.FV().NumPy().copy() for s in ("u", *samples[0][1])}
+            u_old = store.gf_old["u"].vec.FV().NumPy()
+            try:
+                for theta, values in samples:
+                    for s, v in values.items():
+                        store.gf[s].vec.FV().NumPy()[:] = v
+                    store.gf["u"].vec.FV().NumPy()[:] = u_old + theta * (current["u"] - u_old)
+                    work.Interpolate(psi0)
+                    np.maximum(peak, work.vec.FV().NumPy(), out=peak)
+            finally:
+                for s, v in current.items():
+                    store.gf[s].vec.FV().NumPy()[:] = v
+        new = np.maximum(self.history_old.vec.FV().NumPy(), peak)
         growth = float(np.max(new - self.history.vec.FV().NumPy())) if new.size else 0.0
         self.history.vec.FV().NumPy()[:] = new
         return growth
