@@ -337,6 +337,16 @@ class Simulation:
         shorter (a retry). Up to ``scene.substep`` the lengths are those without error
         control: it only lengthens substeps where the solution has become smooth in time
         (Case I once frozen through).
+
+        ``time_step.substep_scheme = "bdf2"``: each substep is BDF2 on the last two levels
+        (:meth:`_set_time_level`), the first of a run backward Euler; the level before the
+        step's first substep is the last step's last (``_substep_carry``, checkpointed). The
+        error estimate stays backward Euler's, an upper bound of BDF2's local error where
+        the solution is smooth, so the error control lengthens BDF2 substeps conservatively.
+
+        ``time_step.sample_history``: the state after every substep but the last is kept in
+        ``ctx.extras["history_samples"]`` as (fraction of the step, {symbol: values}) for
+        the damage history (``DamageField.update_history``).
         """
         s, ts = self.scene, self.scene.time_step
         block = self.blocks[0]
