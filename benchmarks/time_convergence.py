@@ -12,8 +12,9 @@ added front target (``target_change["phi"]``). ``--rtol`` sets rtol = xtol of th
 block (and, with ``fixed``, of mechanics). The numbers of docs/modelling-choices.md, "Time-
 step error of max d at fine meshes", were made with these runs (benchmarks/RESULTS.md,
 "Ad-hoc runs of session 7"). ``--scheme``: the (T, phi) substeps' time discretization
-(``TimeStepOptions.substep_scheme``: backward-euler, the default, or bdf2);
-``--sample-history``: ``TimeStepOptions.sample_history``.
+(``TimeStepOptions.substep_scheme``: backward-euler or bdf2); ``--[no-]sample-history``:
+``TimeStepOptions.sample_history``; both default to the case's (bdf2, on, since session 8:
+session 7's runs are ``--scheme backward-euler --no-sample-history``).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ from .solver_options import fixed_steps
 
 def _scene(args):
     scene = _resolution(args)
-    return dataclasses.replace(scene, time_step=dataclasses.replace(
-        scene.time_step, substep_scheme=args.scheme, sample_history=args.sample_history))
+    given = {k: v for k, v in (("substep_scheme", args.scheme),
+                               ("sample_history", args.sample_history)) if v is not None}
+    return dataclasses.replace(scene, time_step=dataclasses.replace(scene.time_step, **given))
 
 
 def _resolution(args):
@@ -61,9 +63,10 @@ def main(argv=None) -> dict:
     p.add_argument("--d-target", type=float, default=C.DAMAGE_INCREMENT)
     p.add_argument("--phi-target", type=float, default=None)
     p.add_argument("--rtol", type=float, default=C.CASE_NEWTON.rtol)
-    p.add_argument("--scheme", choices=("backward-euler", "bdf2"), default="backward-euler")
-    p.add_argument("--sample-history", action="store_true",
-                   help="H also at the substep ends (TimeStepOptions.sample_history)")
+    p.add_argument("--scheme", choices=("backward-euler", "bdf2"), default=None,
+                   help="(T, phi) substep scheme (default: the case's, bdf2)")
+    p.add_argument("--sample-history", action=argparse.BooleanOptionalAction, default=None,
+                   help="H also at the substep ends (default: the case's, on)")
     args = p.parse_args(argv)
     if args.mode == "fixed":
         if args.dt is None or args.substep_fixed is None:

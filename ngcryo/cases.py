@@ -105,6 +105,13 @@ THERMAL_SUBSTEP = 0.02
 SUBSTEP_TOLERANCE = {"T": 0.005, "phi": 2e-4}
 #: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
 DAMAGE_INCREMENT = 0.005
+#: time discretization of the (T, phi) substeps, and psi_0 sampled at their ends for the
+#: damage history: at 100^2 (Case I to t = 3 s) max d is then 0.1831 in 117 steps, within
+#: 1.0 % of the time-converged 0.185, against 0.1669 (-9.8 %) in 106 steps with backward
+#: Euler sampled at the step ends only (docs/modelling-choices.md, "Time-step error of max
+#: d at fine meshes"; benchmarks/RESULTS.md, "Ad-hoc runs of session 8")
+SUBSTEP_SCHEME = "bdf2"
+SAMPLE_HISTORY = True
 #: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
 #: 5e-7 (relative) and 8e-6 K (Case I, 24^2, 1 s; benchmarks/RESULTS.md "case1-solver"),
 #: four orders below the time-step error, for 40 % fewer (T, phi) and 26 % fewer
@@ -128,10 +135,11 @@ CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
 
 def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
     """Scene of a representative case with the multirate step control of the cases:
-    (T, phi) substeps of ``THERMAL_SUBSTEP``, longer (up to the step) only where their
+    BDF2 (T, phi) substeps of ``THERMAL_SUBSTEP``, longer (up to the step) only where their
     estimated time error is below ``SUBSTEP_TOLERANCE``, mechanics and damage steps of at most
     ``dt`` (default ``default_dt``: 0.25 s, Case IV 0.05 s, never beyond the end time)
-    sized so that d changes by about ``DAMAGE_INCREMENT`` per step."""
+    sized so that d changes by about ``DAMAGE_INCREMENT`` per step, the damage history
+    sampled at every substep end (``SUBSTEP_SCHEME``, ``SAMPLE_HISTORY``)."""
     instants = kw.pop("output_times")
     if dt is None:  # the case's default largest step, at most the whole (short) run
         dt = min(default_dt, end_time)
@@ -141,7 +149,9 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
                  newton_by_field={"mechanics": CASE_MECHANICS_NEWTON},
                  staggered=CASE_STAGGERED,
                  time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT},
-                                           substep_tolerance=SUBSTEP_TOLERANCE), **kw)
+                                           substep_tolerance=SUBSTEP_TOLERANCE,
+                                           substep_scheme=SUBSTEP_SCHEME,
+                                           sample_history=SAMPLE_HISTORY), **kw)
 
 
 def with_time_resolution(case: Case, substep: float | None = None,

@@ -10,6 +10,7 @@ except at its floor dt_max/64 (``Simulation.steps``); a resumed run keeps its op
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -22,8 +23,12 @@ from ngcryo.simulation import Simulation
 
 
 def _final_fields(substep=None, damage_increment=None, n=8, end=0.1, dt=None):
+    """Backward-Euler substeps (the cases' BDF2 reaches the mechanics steps' own error at
+    the largest substep already: tests/test_bdf2.py has its order)."""
     case = with_time_resolution(case1(n=n, end_time=end, dt=dt), substep, damage_increment)
-    sim = Simulation(case.scene)
+    scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+        case.scene.time_step, substep_scheme="backward-euler", sample_history=False))
+    sim = Simulation(scene)
     sim.run()
     return sim, {s: sim.store.gf[s].vec.FV().NumPy().copy() for s in ("T", "phi")}
 
