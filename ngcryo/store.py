@@ -55,6 +55,7 @@ class FieldStore:
         for s in symbols:
             self.gf_before_old[s] = GridFunction(self.spaces[s], name=s + "_before_old")
         self.two_step = (Parameter(1.0), Parameter(0.0))
+
     @property
     def symbols(self):
         return tuple(self.spaces)
