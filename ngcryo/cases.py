@@ -31,7 +31,7 @@ from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
 
 from .geometry import kidney_curve, kidney_mesh, square_annulus_mesh, square_mesh
 from .parameters import representative_cases
-from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
+from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions, _finite
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
 
@@ -167,15 +167,12 @@ def with_time_resolution(case: Case, substep: float | None = None,
     """
     scene = case.scene
     if substep is not None:
-        if not (isinstance(substep, (int, float)) and not isinstance(substep, bool)
-                and np.isfinite(substep) and 0 < substep <= scene.dt):
+        if not (_finite(substep) and 0 < substep <= scene.dt):
             raise ValueError(f"{case.name}: substep = {substep!r}: must be a number of seconds "
                              f"in (0, dt = {scene.dt!r}]")
         scene = dataclasses.replace(scene, substep=float(substep))
     if damage_increment is not None:
-        if not (isinstance(damage_increment, (int, float))
-                and not isinstance(damage_increment, bool)
-                and np.isfinite(damage_increment) and 0 < damage_increment <= 1):
+        if not (_finite(damage_increment) and 0 < damage_increment <= 1):
             raise ValueError(f"{case.name}: damage_increment = {damage_increment!r}: must be "
                              "a number in (0, 1] (largest change of d per step)")
         targets = {**scene.time_step.target_change, "d": float(damage_increment)}
