@@ -8,6 +8,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``block<k>/inputs/<sym>``        a lazy block's inputs at its last solve, if any
     ``substep_carry/<sym>``          the state before the last (T, phi) substep, if
                                      ``TimeStepOptions.substep_tolerance`` is set
+    ``substep_carry2/<sym>``         the state before that one (BDF2 substeps with a
+                                     tolerance: their error estimate)
     ``mesh/points``                  mesh vertex coordinates (fingerprint check)
     ``extra/<name>``                 arrays of the caller (recorders of ``ngcryo run``)
 ``checkpoint.json``, the metadata and the commit record (UTF-8 JSON as Python's ``json``
@@ -16,7 +18,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``format`` = ``"ngcryo-checkpoint"``, ``version`` = :data:`FORMAT_VERSION`,
     ``arrays`` (the npz file name) and ``arrays_sha256``, ``t``, ``step_count``,
     ``dt`` (last step), ``controller`` (the attributes :data:`CONTROLLER_ATTRIBUTES`:
-    ``dt_next``, ``easy_steps``, and ``substep_next``, ``substep_last`` of multirate runs),
+    ``dt_next``, ``easy_steps``, and ``substep_next``, ``substep_last``, ``substep_last2``
+    of multirate runs),
     ``blocks`` (name,
     ``reference_norms``, whether lazy inputs are stored), ``damage`` (``last_projection``),
     ``history`` (one entry per accepted step: the counters of ``StepInfo``/``StepReport``),
@@ -73,7 +76,10 @@ FORMAT_VERSION = 1
 METADATA = "checkpoint.json"
 #: attributes of the Simulation's step controller saved and restored verbatim
 #: (those a Simulation does not have are skipped; ``substep_next`` belongs to multirate runs)
-CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next", "substep_last")
+CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next", "substep_last",
+                         "substep_last2")
+#: the Simulation's carried substep levels (attribute -> npz prefix), see Simulation._substeps
+SUBSTEP_CARRIES = {"_substep_carry": "substep_carry/", "_substep_carry2": "substep_carry2/"}
 
 
 @dataclasses.dataclass
@@ -178,6 +184,13 @@ def _differences(saved, current, prefix="") -> list[str]:
 
 
 # -- state -----------------------------------------------------------------------------------
+def _vector_of(like, values):
+    """A new NGSolve vector shaped as ``like`` holding ``values``."""
+    vec = like.CreateVector()
+    vec.FV().NumPy()[:] = values
+    return vec
+
+
 def _history_entry(info) -> dict:
     """One accepted step: StepInfo's numbers and every attribute of its StepReport."""
     return {"step": int(info.step), "time": float(info.time), "dt": float(info.dt),
@@ -221,8 +234,9 @@ def _state(sim) -> tuple[dict, dict]:
         blocks.append({"name": block.name,
                        "reference_norms": None if ref is None else [float(v) for v in ref],
                        "inputs": None if inputs is None else sorted(inputs)})
-    for sym, vec in (getattr(sim, "_substep_carry", None) or {}).items():
-        arrays[f"substep_carry/{sym}"] = vec.FV().NumPy().copy()  # see Simulation._substeps
+    for attribute, prefix in SUBSTEP_CARRIES.items():
+        for sym, vec in (getattr(sim, attribute, None) or {}).items():
+            arrays[prefix + sym] = vec.FV().NumPy().copy()
     arrays["mesh/points"] = _mesh_points(sim)
     controller = {}
     for name in CONTROLLER_ATTRIBUTES:
@@ -376,15 +390,10 @@ def load(sim, folder) -> Checkpoint:
     sim.dt.Set(float(meta["dt"]))
     for name, value in meta["controller"].items():
         setattr(sim, name, value)
-    carry = {k[len("substep_carry/"):]: v for k, v in arrays.items()
-             if k.startswith("substep_carry/")}
-    sim._substep_carry = None
-    if carry:
-        sim._substep_carry = {}
-        for sym, values in carry.items():
-            vec = sim.store.gf_old[sym].vec.CreateVector()
-            vec.FV().NumPy()[:] = values
-            sim._substep_carry[sym] = vec
+    for attribute, prefix in SUBSTEP_CARRIES.items():
+        carry = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+        setattr(sim, attribute, {sym: _vector_of(sim.store.gf_old[sym].vec, values)
+                                 for sym, values in carry.items()} or None)
     sim.history = [_step_info(e) for e in meta["history"]]
     sim._initialised = True  # steps() must not re-initialise
     extra_arrays = {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}

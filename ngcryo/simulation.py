@@ -102,9 +102,12 @@ class Simulation:
         self._step_start = None
         self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
         self._substep_retries = 0  # failed (T, phi) substeps in the current step
-        self._substep_pending = None  # last substep length of a try (error control)
+        self._substep_pending = None  # last two substep lengths of a try (error control)
         self.substep_last = None  # of the last accepted step (see _substeps)
         self._substep_carry = None  # the state before that substep, {symbol: vector}
+        self.substep_last2 = None  # the substep before it (BDF2's error estimate)
+        self._substep_carry2 = None  # the state before that one
+        self._substep_before2 = None  # the level before _substep_before within a step
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -174,6 +177,8 @@ class Simulation:
         self.substep_next = s.substep
         self.substep_last = None  # length of the last accepted substep (error control)
         self._substep_carry = None  # the state before it, {symbol: vector}
+        self.substep_last2 = None  # the substep before it (BDF2's error estimate)
+        self._substep_carry2 = None
         self._initialised = True
 
     def steps(self):
@@ -340,9 +345,11 @@ class Simulation:
 
         ``time_step.substep_scheme = "bdf2"``: each substep is BDF2 on the last two levels
         (:meth:`_set_time_level`), the first of a run backward Euler; the level before the
-        step's first substep is the last step's last (``_substep_carry``, checkpointed). The
-        error estimate stays backward Euler's, an upper bound of BDF2's local error where
-        the solution is smooth, so the error control lengthens BDF2 substeps conservatively.
+        step's first substep is the last step's last (``_substep_carry``, checkpointed). Its
+        error is estimated from the quadratic extrapolation of the last three levels (the
+        one before kept in ``substep_last2`` and ``_substep_carry2``), the next length is
+        ``h * clamp(0.9 err^(-1/3), cutback, growth)``; until three levels exist, backward
+        Euler's estimate, an upper bound of BDF2's error where the solution is smooth.
 
         ``time_step.sample_history``: the state after every substep but the last is kept in
         ``ctx.extras["history_samples"]`` as (fraction of the step, {symbol: values}) for
@@ -369,10 +376,19 @@ class Simulation:
         h = min(self.substep_next, cap)
         tau, count, iterations, factorizations = t0, 0, 0, 0
         h_prev = None  # length of the last accepted substep (of this step, or see below)
+        h_prev2 = None  # of the one before (BDF2's error estimate)
+        second = self._bdf2 and bool(tolerance)  # keep the level before _substep_before
+        if second and self._substep_before2 is None:
+            self._substep_before2 = {sym: self.store.gf_old[sym].vec.CreateVector()
+                                     for sym in symbols}
         if history and self.substep_last is not None:  # the last step's last substep
             h_prev = self.substep_last
             for sym in symbols:
                 self._substep_before[sym].data = self._substep_carry[sym]
+            if second and self.substep_last2 is not None and self._substep_carry2:
+                h_prev2 = self.substep_last2
+                for sym in symbols:
+                    self._substep_before2[sym].data = self._substep_carry2[sym]
         elif tolerance:  # no estimate without an earlier substep
             h = min(h, base)
         while tau < t1 - 1e-12 * max(t1, 1.0):
@@ -389,8 +405,8 @@ class Simulation:
                 iterations += rep.iterations  # (also of a substep redone for its error)
                 factorizations += rep.factorizations
                 self._check_bounds(symbols)
-                err = (self._substep_error(symbols, h_try, h_prev)
-                       if tolerance and h_prev is not None else None)
+                err, order = (self._substep_error(symbols, h_try, h_prev, h_prev2)
+                              if tolerance and h_prev is not None else (None, 1))
                 if err is not None and err > 1.0 and h_try > base * (1 + 1e-9):
                     raise ConvergenceError(
                         f"estimated time error {err:.3g} x time_step.substep_tolerance",
@@ -400,7 +416,7 @@ class Simulation:
                 for sym in symbols:
                     self.store.gf[sym].vec.data = self.store.gf_old[sym].vec
                 if err is not None and err > 1.0:  # the error rule's length
-                    h = max(base, h_try * self._error_factor(err))
+                    h = max(base, h_try * self._error_factor(err, order))
                 else:
                     h = h_try * ts.cutback
                 if h < base / 1024.0:
@@ -410,9 +426,12 @@ class Simulation:
                         err_info.history) from err_info
                 continue
             for sym in symbols:
+                if second:
+                    self._substep_before2[sym].data = self._substep_before[sym]
                 if s.time_step.predictor or history:
                     self._substep_before[sym].data = self.store.gf_old[sym].vec
                 self.store.gf_old[sym].vec.data = self.store.gf[sym].vec
+            h_prev2 = h_prev if second else None
             h_prev = h_try
             tau += h_try
             count += 1
@@ -425,10 +444,11 @@ class Simulation:
             elif rep.iterations > 8:
                 h = 0.7 * h_try
             if tolerance:  # beyond base only as far as the error estimate allows
-                h = min(h, base if err is None else max(base, h_try * self._error_factor(err)))
+                h = min(h, base if err is None else
+                        max(base, h_try * self._error_factor(err, order)))
         self.substep_next = h
         if history:
-            self._substep_pending = h_prev
+            self._substep_pending = (h_prev, h_prev2)
         self._set_time_level(symbols, t1 - t0, None)  # the quasi-static blocks' step
         return block.name, iterations, factorizations, count
 
@@ -456,42 +476,67 @@ class Simulation:
         for sym in symbols:
             self.store.gf_before_old[sym].vec.data = self._substep_before[sym]
 
-    def _error_factor(self, err: float) -> float:
+    def _error_factor(self, err: float, order: int = 1) -> float:
         """Next / current substep length from an error estimate (per unit tolerance) of a
-        first-order method: 0.9 / sqrt(err), within [cutback, growth]."""
+        method of ``order``: 0.9 err^(-1/(order + 1)), within [cutback, growth]."""
         ts = self.scene.time_step
-        return min(ts.growth, max(ts.cutback, 0.9 / math.sqrt(max(err, 1e-12))))
+        return min(ts.growth, max(ts.cutback,
+                                  0.9 * max(err, 1e-12) ** (-1.0 / (order + 1))))
 
-    def _substep_error(self, symbols, h: float, h_prev: float) -> float:
-        """Largest estimated local error of the backward-Euler substep just solved, per
-        unit of ``time_step.substep_tolerance``.
+    def _substep_error(self, symbols, h: float, h_prev: float,
+                       h_prev2: float | None = None) -> tuple[float, int]:
+        """Largest estimated local error of the substep just solved, per unit of
+        ``time_step.substep_tolerance``, and the order of the scheme it assumes.
 
-        With the linear extrapolation ``w_p = w_n + (h / h_prev) (w_n - w_{n-1})`` of the
-        last two states, Taylor expansion gives ``w_p - w = -h (h + h_prev) w'' / 2`` and
-        ``w_BE - w = h^2 w'' / 2`` at t_{n+1}, so the error of backward Euler is
-        ``h / (2 h + h_prev) (w_BE - w_p)`` (maximum over the nodes, per symbol)."""
-        ratio = h / h_prev
-        factor = ratio / (2.0 * ratio + 1.0)
+        Backward Euler (and BDF2 while fewer than three earlier levels exist): with the
+        linear extrapolation ``w_p = w_n + (h / h_prev) (w_n - w_{n-1})``, Taylor expansion
+        gives ``w - w_p = h (h + h_prev) w^(2) / 2`` and ``w_BE - w = h^2 w^(2) / 2`` at
+        t_{n+1}, so the error is ``h / (2 h + h_prev) (w_BE - w_p)``; order 1.
+
+        BDF2 with ``h_prev2`` (Milne's device): the quadratic extrapolation ``w_q`` of
+        w_n, w_{n-1}, w_{n-2} misses by ``w - w_q = A w^(3)``, ``A = h (h + h_prev)
+        (h + h_prev + h_prev2) / 6``, and variable-step BDF2's local error is
+        ``w_BDF2 - w = B w^(3)``, ``B = h^2 (h + h_prev)^2 / (6 (2 h + h_prev))`` (2 h^3 / 9
+        for equal substeps), so the error is ``B / (A + B) (w_BDF2 - w_q)``; order 2.
+        Maximum over the nodes, per symbol."""
+        if h_prev2 is not None:
+            h1, h2 = h_prev, h_prev2
+            weights = ((h + h1) * (h + h1 + h2) / (h1 * (h1 + h2)),
+                       -h * (h + h1 + h2) / (h1 * h2), h * (h + h1) / ((h1 + h2) * h2))
+            a = h * (h + h1) * (h + h1 + h2) / 6.0
+            b = h * h * (h + h1) ** 2 / (6.0 * (2.0 * h + h1))
+            factor, order = b / (a + b), 2
+        else:
+            ratio = h / h_prev
+            weights = (1.0 + ratio, -ratio)
+            factor, order = ratio / (2.0 * ratio + 1.0), 1
         worst = 0.0
         for sym, tol in self.scene.time_step.substep_tolerance.items():
-            now = self.store.gf_old[sym].vec.FV().NumPy()
-            before = self._substep_before[sym].FV().NumPy()
+            levels = (self.store.gf_old[sym].vec, self._substep_before[sym],
+                      *((self._substep_before2[sym],) if order == 2 else ()))
+            guess = sum(c * v.FV().NumPy() for c, v in zip(weights, levels))
             new = self.store.gf[sym].vec.FV().NumPy()
-            estimate = factor * float(np.max(np.abs(new - now - ratio * (now - before)),
-                                             initial=0.0))
+            estimate = factor * float(np.max(np.abs(new - guess), initial=0.0))
             worst = max(worst, estimate / tol)
-        return worst
+        return worst, order
 
     def _commit_substep_history(self) -> None:
         """After an accepted step: keep its last substep's length and the state before it,
-        from which the next step's first substep estimates its error (checkpointed)."""
-        self.substep_last = self._substep_pending
-        if self._substep_carry is None:
-            self._substep_carry = {sym: self._substep_before[sym].CreateVector()
-                                   for sym in self.blocks[0].symbols}
-        for sym, vec in self._substep_carry.items():
-            vec.data = self._substep_before[sym]
+        from which the next step's first substep estimates its error (checkpointed), and for
+        BDF2's estimate the substep and state before those."""
+        self.substep_last, self.substep_last2 = self._substep_pending
+        self._substep_carry = self._carry(self._substep_carry, self._substep_before)
+        if self.substep_last2 is not None:
+            self._substep_carry2 = self._carry(self._substep_carry2, self._substep_before2)
         self._substep_pending = None
+
+    def _carry(self, carry: dict | None, source: dict) -> dict:
+        """``carry`` (allocated on first use) set to a copy of the vectors of ``source``."""
+        if carry is None:
+            carry = {sym: source[sym].CreateVector() for sym in self.blocks[0].symbols}
+        for sym, vec in carry.items():
+            vec.data = source[sym]
+        return carry
 
     def _predict(self, symbols, ratio: float) -> None:
         """Initial guess of a substep: linear extrapolation of the last two substeps of this

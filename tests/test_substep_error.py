@@ -4,14 +4,19 @@ Independent truths:
 
 * the estimate of :meth:`Simulation._substep_error` is exact for a trajectory quadratic in
   time: backward Euler's local error on ``w' = b + 2 c t`` is ``c h^2`` for any substep
-  ``h`` and previous substep ``h_prev``;
+  ``h`` and previous substep ``h_prev``; BDF2's (Milne's device on three earlier levels) is
+  exact for a cubic: the local error of variable-step BDF2 on ``w' = b + 2 c t + 3 e t^2``
+  is ``e h^2 (h + h_prev)^2 / (2 h + h_prev)`` (2 e h^3 / 3 for equal substeps), which
+  follows from the scheme alone (checked here by solving one BDF2 step of that ODE);
 * backward Euler with the local error held at ``tol`` per substep has a global error
   ``O(sqrt(tol))`` and needs ``O(1 / sqrt(tol))`` substeps: on linear heat conduction a
   quarter of the tolerance halves the error against a run with fixed substeps of 0.005 s
   (80x shorter than the controlled ones on average), and doubles the substeps (measured:
-  1.83 and 1.74);
+  1.83 and 1.74); BDF2, a second-order method, has ``O(tol^(2/3))`` and
+  ``O(tol^(-1/3))``: a quarter of the tolerance divides the error by 4^(2/3) = 2.5 and
+  multiplies the substeps by 4^(1/3) = 1.6;
 * a checkpoint carries the substep history, so a resumed run takes the uninterrupted
-  run's substeps.
+  run's substeps (both schemes).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ DT, END = 2.0, 20.0  #: steps of the second group (phi) and end time [s]
 BASE = 0.02  #: Scene.substep: the largest substep without error control, the smallest with
 
 
-def _scene(tolerance=None, substep=BASE, end_time=END):
+def _scene(tolerance=None, substep=BASE, end_time=END, scheme="backward-euler"):
     """Heat conduction on a 12^2 square: T = T_WALL on the boundary, initially
     T_WALL + 20 K sin(pi x / L) sin(pi y / L) (decay time L^2 C_v / (2 pi^2 K_R) = 8.7 s), no
     freezing (T > T_m, phi = 1). (T) is the substepped group, phi the second one, so that
@@ -47,7 +52,8 @@ def _scene(tolerance=None, substep=BASE, end_time=END):
                   initial={"T": T_WALL + 20.0 * sin(pi * x / SIDE) * sin(pi * y / SIDE)},
                   newton=NewtonOptions(rtol=1e-10, xtol=1e-10),
                   time_step=TimeStepOptions(substep_tolerance=tolerance or {},
-                                            adapt_substeps=tolerance is not None))
+                                            adapt_substeps=tolerance is not None,
+                                            substep_scheme=scheme))
     return scene
 
 
@@ -67,7 +73,42 @@ def test_estimate_is_the_local_error_of_backward_euler_on_a_quadratic():
     sim.store.gf_old["T"].vec.FV().NumPy()[:] = w(t_n)
     sim.store.gf["T"].vec.FV().NumPy()[:] = w(t_n + h) + c * h * h
     expected = float(np.max(np.abs(c))) * h * h / 0.5
-    assert sim._substep_error(["T"], h, h_prev) == pytest.approx(expected, rel=1e-9)
+    assert sim._substep_error(["T"], h, h_prev) == (pytest.approx(expected, rel=1e-9), 1)
+
+
+def _bdf2_step(w0, w1, f, h_prev, h):
+    """One variable-step BDF2 step of w' = f(t) from w(t1 - h_prev) = w0, w(t1) = w1 to
+    t1 + h (the coefficients of Simulation._set_time_level)."""
+    omega = h / h_prev
+    a0 = (1.0 + 2.0 * omega) / (1.0 + omega)
+    old = (1.0 + omega) / a0 * w1 - omega ** 2 / ((1.0 + omega) * a0) * w0
+    return old + h / a0 * f
+
+
+def test_estimate_is_the_local_error_of_bdf2_on_a_cubic():
+    """T(t) = a + b t + c t^2 + e t^3 per node: three earlier levels exact, the new state
+    one BDF2 step of T' = b + 2 c t + 3 e t^2 from the exact two last levels; its error is
+    e h^2 (h + h_prev)^2 / (2 h + h_prev), which the order-2 estimate returns per unit
+    tolerance for unequal h_prev2, h_prev, h (the quadratic part is integrated exactly)."""
+    sim = Simulation(_scene({"T": 0.5}, end_time=DT, scheme="bdf2"))
+    sim.initialise()
+    sim._substeps(0.0, 1e-3)  # allocates the substep vectors
+    rng = np.random.default_rng(2)
+    t_n, h_prev2, h_prev, h = 0.3, 0.005, 0.004, 0.007
+    n = sim.store.gf["T"].vec.size
+    a, b, c, e = rng.normal(size=(4, n))
+    w = lambda t: a + b * t + c * t * t + e * t ** 3  # noqa: E731
+    sim._substep_before2["T"].FV().NumPy()[:] = w(t_n - h_prev - h_prev2)
+    sim._substep_before["T"].FV().NumPy()[:] = w(t_n - h_prev)
+    sim.store.gf_old["T"].vec.FV().NumPy()[:] = w(t_n)
+    t1 = t_n + h
+    new = _bdf2_step(w(t_n - h_prev), w(t_n), b + 2 * c * t1 + 3 * e * t1 * t1, h_prev, h)
+    local = e * h * h * (h + h_prev) ** 2 / (2 * h + h_prev)
+    np.testing.assert_allclose(new - w(t1), local, rtol=1e-6, atol=1e-14)  # the scheme's
+    sim.store.gf["T"].vec.FV().NumPy()[:] = new
+    expected = float(np.max(np.abs(local))) / 0.5
+    assert sim._substep_error(["T"], h, h_prev, h_prev2) == (
+        pytest.approx(expected, rel=1e-6), 2)
 
 
 def _run(scene):
@@ -79,39 +120,54 @@ def _run(scene):
 
 @pytest.fixture(scope="module")
 def reference():
-    """Fixed substeps of 0.005 s."""
-    return _run(_scene(substep=0.005))
+    """Fixed BDF2 substeps of 0.005 s (time error ~ 1e-6 K, below the controlled runs')."""
+    return _run(_scene(substep=0.005, scheme="bdf2"))
 
 
-def test_global_error_halves_when_the_tolerance_is_quartered(reference):
+@pytest.mark.parametrize("scheme, tolerance, ratios", [
+    ("backward-euler", 0.01, (2.0, 2.0)),
+    ("bdf2", 0.001, (4 ** (2 / 3), 4 ** (1 / 3)))])
+def test_global_error_falls_at_the_schemes_rate_when_the_tolerance_is_quartered(
+        reference, scheme, tolerance, ratios):
+    """Error ratio 4^(p/(p+1)) and substep ratio 4^(1/(p+1)) for order p (1 or 2), within
+    -23 % / +30 % (the ramp from the first substep of 0.02 s and the one substep per step
+    at least are counts the tolerance does not set: measured 0.87x of both for BDF2).
+    BDF2 at a 10x tighter tolerance: at 0.01 K its substeps reach the step (2 s) over most
+    of the run, where the tolerance does not bind."""
     ref, _ = reference
     errors, counts = [], []
-    for tol in (0.01, 0.0025):
-        T, substeps = _run(_scene({"T": tol}))
+    for tol in (tolerance, tolerance / 4):
+        T, substeps = _run(_scene({"T": tol}, scheme=scheme))
         errors.append(float(np.max(np.abs(T - ref))))
         counts.append(substeps)
-    print(f"T errors {errors} K, substeps {counts}")
-    assert 1.6 <= errors[0] / errors[1] <= 2.6  # O(sqrt(tol)): 2
-    assert 1.6 <= counts[1] / counts[0] <= 2.6  # O(1 / sqrt(tol)): 2
+    print(f"{scheme}: T errors {errors} K, substeps {counts}")
+    error_ratio, count_ratio = ratios
+    assert 0.77 * error_ratio <= errors[0] / errors[1] <= 1.3 * error_ratio
+    assert 0.77 * count_ratio <= counts[1] / counts[0] <= 1.3 * count_ratio
 
 
-def test_resume_takes_the_uninterrupted_substeps(tmp_path):
+@pytest.mark.parametrize("scheme", ["backward-euler", "bdf2"])
+def test_resume_takes_the_uninterrupted_substeps(tmp_path, scheme):
     """Save after step 4 of 10, load into a fresh Simulation, continue: the same substeps
-    (and retries) per step as the uninterrupted run, the same substep history."""
+    (and retries) per step as the uninterrupted run, the same substep history (BDF2: also
+    the level before, which its estimate uses)."""
     tol = {"T": 0.01}
-    ref = Simulation(_scene(tol))
+    ref = Simulation(_scene(tol, scheme=scheme))
     ref.run()
-    first = Simulation(_scene(tol))
+    first = Simulation(_scene(tol, scheme=scheme))
     for info in first.steps():
         if info.step == 4:
             break
     checkpoint.save(first, tmp_path / "ck")
-    resumed = Simulation(_scene(tol))
+    resumed = Simulation(_scene(tol, scheme=scheme))
     checkpoint.load(resumed, tmp_path / "ck")
     assert resumed.substep_last == first.substep_last is not None
-    for sym, vec in first._substep_carry.items():
-        np.testing.assert_array_equal(resumed._substep_carry[sym].FV().NumPy(),
-                                      vec.FV().NumPy())
+    assert resumed.substep_last2 == first.substep_last2
+    assert (first.substep_last2 is not None) == (scheme == "bdf2")
+    for carry in ("_substep_carry",) + (("_substep_carry2",) if scheme == "bdf2" else ()):
+        for sym, vec in getattr(first, carry).items():
+            np.testing.assert_array_equal(getattr(resumed, carry)[sym].FV().NumPy(),
+                                          vec.FV().NumPy())
     resumed.run()
     counts = [(i.report.substeps, i.report.substep_retries) for i in resumed.history]
     assert counts == [(i.report.substeps, i.report.substep_retries) for i in ref.history]
