@@ -2,7 +2,8 @@
 
     python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
     python -m benchmarks run sent|case4 [--quick] [--repeats 3]   (benchmarks/validations.py)
-    python -m benchmarks run case1-solver|case1-substep|case1-substep-full [--quick] [--repeats 3]
+    python -m benchmarks run case1-solver|case1-substep|case1-substep-full|case1-substep-front
+                          [--quick] [--repeats 3]
     python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
                                            [--large-repeats 1] [--fixed-dt S]
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
@@ -113,6 +114,8 @@ BENCHMARKS = {
                       solver_options.SUBSTEP_DESCRIPTION),
     "case1-substep-full": (solver_options.substep_full_configs, solver_options.substep_run,
                            solver_options.SUBSTEP_FULL_DESCRIPTION),
+    "case1-substep-front": (solver_options.substep_front_configs, solver_options.substep_run,
+                            solver_options.SUBSTEP_FRONT_DESCRIPTION),
     "case1": (_case1_configs, _case1_run,
               "Case I time stepping (one mesh): max d on the line X2 = L_R/2 against a "
               "single-rate run with dt = 0.0025 s on the same mesh; --quick: 24^2 to 2 s, "

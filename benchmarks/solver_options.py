@@ -48,12 +48,13 @@ def fixed_steps(scene, substep, rtol, predictor=True, reference=False):
 
 
 def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
-           tolerance=None):
+           tolerance=None, scheme=None):
     """Fields on the line X2 = L_R/2 at the end, (steps, substeps), Newton iterations per
     block. ``rtol`` given: fixed steps, that Newton tolerance, ``reference``: full Newton (a
     fresh tangent every iteration); None: the case's solver and step control (largest step
     ``dt``, None: the case's), only the largest substep changed; ``tolerance``: also
-    ``TimeStepOptions.substep_tolerance``)."""
+    ``TimeStepOptions.substep_tolerance``); ``scheme``: ``TimeStepOptions.substep_scheme``
+    (None: the case's)."""
     from ngcryo import Simulation
     from ngcryo.cases import L_R, case1
 
@@ -65,6 +66,9 @@ def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
                 scene.time_step, substep_tolerance=tolerance))
     else:
         scene = fixed_steps(scene, substep, rtol, predictor, reference)
+    if scheme is not None:
+        scene = dataclasses.replace(scene, time_step=dataclasses.replace(
+            scene.time_step, substep_scheme=scheme))
     sim = Simulation(scene)
     its = {}
     steps = substeps = 0
@@ -121,12 +125,13 @@ def substep_configs(quick: bool):
              dict(n=n, end_time=end, substep=h)) for h in (0.01, 0.02, 0.04, 0.08)]
 
 
-def substep_run(n, end_time, substep, tolerance=None) -> dict:
+def substep_run(n, end_time, substep, tolerance=None, scheme=None) -> dict:
     """Errors of d, T, phi, P22 on the line X2 = L_R/2 at the end against substeps
-    <= 0.0025 s; ``tolerance``: TimeStepOptions.substep_tolerance (None: none)."""
+    <= 0.0025 s; ``tolerance``: TimeStepOptions.substep_tolerance (None: none);
+    ``scheme``: the substeps' scheme (None: the case's)."""
     ref, _, _ = _REFERENCE[("substep", n, end_time)]
     lines, (steps, substeps), its = _lines(n, end_time, None, substep,
-                                           tolerance=tolerance or {})
+                                           tolerance=tolerance or {}, scheme=scheme)
     return {"error": float(np.max(np.abs(lines["d"] - ref["d"])) / ref["d"].max()),
             "steps": steps, "substeps": substeps,
             "T_error_K": float(np.max(np.abs(lines["T"] - ref["T"]))),
@@ -170,3 +175,30 @@ SUBSTEP_FULL_DESCRIPTION = ("Case I over its whole 34.2 s (--quick 24^2, else 40
                             "errors on "
                             "the line X2 = L_R/2 at the end against substeps <= 0.0025 s: "
                             "d (relative to max d), T [K], phi, P22 (relative to max |P22|)")
+
+
+#: (n, end_time): Case I to tau = 0.1 (17.1 s, the paper's first instant, the front half-way
+#: in), --quick 24^2, else 40^2; reference substeps <= SUBSTEP_REFERENCE (the case's scheme)
+SUBSTEP_FRONT_SETUP = {False: (40, 17.1), True: (24, 17.1)}
+
+
+def substep_front_configs(quick: bool):
+    """Backward Euler at the cases' old 0.02 s cap against BDF2 at 0.02-0.08 s, with the
+    cases' error control, while the front runs (the phase whose substeps the cap sets)."""
+    from ngcryo.cases import SUBSTEP_TOLERANCE
+
+    n, end = SUBSTEP_FRONT_SETUP[quick]
+    _substep_reference(n, end)
+    base = dict(n=n, end_time=end, tolerance=dict(SUBSTEP_TOLERANCE))
+    rows = [("backward Euler, substep <= 0.02 s",
+             dict(base, substep=0.02, scheme="backward-euler"))]
+    rows += [(f"BDF2, substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
+              dict(base, substep=h, scheme="bdf2")) for h in (0.02, 0.04, 0.08)]
+    return rows
+
+
+SUBSTEP_FRONT_DESCRIPTION = ("Case I to tau = 0.1 (17.1 s, the front half-way in; --quick "
+                             "24^2, else 40^2) with the cases' step and error control: the "
+                             "(T, phi) substeps' scheme and largest length; errors on the "
+                             "line X2 = L_R/2 at 17.1 s against BDF2 substeps <= 0.0025 s: d "
+                             "(relative to max d), T [K], phi, P22 (relative to max |P22|)")
