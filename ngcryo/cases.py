@@ -93,11 +93,17 @@ def initial_phi(distance, L: float = L_R):
     return 0.5 * (1.0 + _tanh((80.0 / L) * (distance - 0.02 * L)))
 
 
-#: largest substep of the (T, phi) block [s]: its Newton fails for steps above ~0.02 s with
-#: these parameters (non-convex incremental potential, kinetic time ~ 1e-2 s)
-THERMAL_SUBSTEP = 0.02
-#: local-error tolerance of a (T, phi) substep beyond THERMAL_SUBSTEP (K, -): while a front
-#: runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
+#: largest substep of the (T, phi) block [s], set by the front's time error: BDF2 at 0.04 s
+#: is closer to its converged front than backward Euler (the scheme up to session 8) was at
+#: 0.02 s, in T, phi, d and P22 alike, with 40 % fewer substeps (Case I 24^2 to tau = 0.1:
+#: d 0.25 % against 0.79 %, T 0.012 K against 0.020 K; benchmarks/RESULTS.md
+#: "case1-substep-front"). Backward Euler's Newton fails above ~0.02 s (non-convex
+#: incremental potential, kinetic time ~ 1e-2 s); a BDF2 substep h is a backward-Euler
+#: solve of effective length 2 h / 3.
+THERMAL_SUBSTEP = 0.04
+#: local-error tolerance of a (T, phi) substep beyond THERMAL_SUBSTEP (K, -), calibrated
+#: with backward Euler and 0.02 s substeps (since session 9 the estimate is BDF2's own, of
+#: the same local error): while a front runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
 #: 8e-4-4e-3), so the substeps are those of THERMAL_SUBSTEP; once the sample is frozen
 #: through (T 3e-5 K, phi 6e-10 at 0.02 s) they grow to ~0.12 s (Case I 24^2, whole run:
 #: substeps 1,882 -> 1,288, max d equal to 1e-4 relative, T at the end 0.002 -> 0.084 K from the
@@ -158,7 +164,7 @@ def with_time_resolution(case: Case, substep: float | None = None,
                          damage_increment: float | None = None) -> Case:
     """``case`` with another time resolution of the cases' step control (in place; returned).
 
-    ``substep``: largest (T, phi) substep [s] (default ``THERMAL_SUBSTEP`` = 0.02 s), in
+    ``substep``: largest (T, phi) substep [s] (default ``THERMAL_SUBSTEP`` = 0.04 s), in
     (0, dt]; ``damage_increment``: wanted largest nodal change of d per mechanics/damage step
     (default ``DAMAGE_INCREMENT`` = 0.005), in (0, 1]. None keeps the case's value. At fine
     meshes the defaults leave max d several per cent below its time-converged value (Case I
