@@ -119,9 +119,11 @@ def _substep_reference(n, end_time) -> None:
 
 
 def substep_configs(quick: bool):
+    from ngcryo.cases import THERMAL_SUBSTEP
+
     n, end = SUBSTEP_SETUP[quick]
     _substep_reference(n, end)
-    return [(f"substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
+    return [(f"substep <= {h:g} s{' (default)' if h == THERMAL_SUBSTEP else ''}",
              dict(n=n, end_time=end, substep=h)) for h in (0.01, 0.02, 0.04, 0.08)]
 
 
@@ -183,16 +185,17 @@ SUBSTEP_FRONT_SETUP = {False: (40, 17.1), True: (24, 17.1)}
 
 
 def substep_front_configs(quick: bool):
-    """Backward Euler at the cases' old 0.02 s cap against BDF2 at 0.02-0.08 s, with the
-    cases' error control, while the front runs (the phase whose substeps the cap sets)."""
-    from ngcryo.cases import SUBSTEP_TOLERANCE
+    """Backward Euler at the cases' 0.02 s cap of session 8 against BDF2 at 0.02-0.08 s
+    (0.04 s the cases' since session 9), with the cases' error control, while the front runs
+    (the phase whose substeps the cap sets)."""
+    from ngcryo.cases import SUBSTEP_TOLERANCE, THERMAL_SUBSTEP
 
     n, end = SUBSTEP_FRONT_SETUP[quick]
     _substep_reference(n, end)
     base = dict(n=n, end_time=end, tolerance=dict(SUBSTEP_TOLERANCE))
     rows = [("backward Euler, substep <= 0.02 s",
              dict(base, substep=0.02, scheme="backward-euler"))]
-    rows += [(f"BDF2, substep <= {h:g} s{' (default)' if h == 0.02 else ''}",
+    rows += [(f"BDF2, substep <= {h:g} s{' (default)' if h == THERMAL_SUBSTEP else ''}",
               dict(base, substep=h, scheme="bdf2")) for h in (0.02, 0.04, 0.08)]
     return rows
 
