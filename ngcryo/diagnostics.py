@@ -118,11 +118,15 @@ def stop_message(step: int, t: float, dt_min: float, attempts, symbols: dict,
     firsts = [(dt, e.history[0]) for dt, e in attempts
               if e.history and isinstance(e.history[0], (list, tuple))
               and _block_of(e, symbols) == block]
-    if (len(firsts) > 1 and firsts[0][0] >= 4 * firsts[-1][0]
-            and _not_smaller(firsts[0][1], firsts[-1][1])):
-        lines.append(f"the first residual does not shrink with the step (dt = "
-                     f"{firsts[0][0]:.3g} s: {_vector(firsts[0][1])}, dt = {firsts[-1][0]:.3g}"
-                     f" s: {_vector(firsts[-1][1])}): a smaller dt does not help")
+    # against the smallest first residual of the retries at >= 4x the last step (a later
+    # staggered pass of a long step may start from a larger residual than its first)
+    longer = [(dt, r) for dt, r in firsts[:-1] if dt >= 4 * firsts[-1][0]]
+    if longer:
+        dt_long, first_long = min(longer, key=lambda item: max(item[1], default=0.0))
+        if _not_smaller(first_long, firsts[-1][1]):
+            lines.append(f"the first residual does not shrink with the step (dt = "
+                         f"{dt_long:.3g} s: {_vector(first_long)}, dt = {firsts[-1][0]:.3g}"
+                         f" s: {_vector(firsts[-1][1])}): a smaller dt does not help")
     lines.append(f"last failure (dt = {dt_last:.4g} s): {err}")
     lines.append(f"Remedy: {REMEDIES[kinds[-1]]}.")
     others = sorted((k for k in dict.fromkeys(kinds) if k not in (kinds[-1], "step control")),

@@ -53,6 +53,25 @@ def test_no_dt_note_when_the_residual_follows_the_step():
     assert "residual norms per retry" in msg  # one unknown: no label
 
 
+def test_dt_note_compares_with_the_smallest_first_residual_of_the_longer_steps():
+    """The fixed eps0 = 0.09 square (tests/test_stability.py) since the 0.04 s substeps:
+    the long steps' failing solves start from 54 (a later staggered pass), the 0.025 s one
+    from 7.55 and the last (0.0002 s, 128x shorter) from 9.53: the step size does not
+    matter, shown against the 0.025 s retry; a residual that follows the step (the last
+    4x below the smallest longer one) gets no note even beside such an outlier."""
+    flat = [(0.2, _newton("mechanics", [[54.0, 1.9e-9], [0.03, 1e-10]])),
+            (0.025, _newton("mechanics", [[7.55, 2.6e-9], [7.31, 2.6e-9]])),
+            (0.0002, _newton("mechanics", [[9.53, 5.1e-11], [7e-5, 1e-10]]))]
+    msg = stop_message(1, 0.0, 0.0002, flat, SYMBOLS)
+    assert ("the first residual does not shrink with the step (dt = 0.025 s: "
+            "[7.55, 2.6e-09], dt = 0.0002 s: [9.53, 5.1e-11]): a smaller dt does not help"
+            in msg.splitlines())
+    following = [(0.2, _newton("mechanics", [[54.0, 1.9e-9]])),
+                 (0.025, _newton("mechanics", [[7.55, 2.6e-9]])),
+                 (0.0002, _newton("mechanics", [[0.06, 5.1e-11]]))]
+    assert "does not shrink" not in stop_message(1, 0.0, 0.0002, following, SYMBOLS)
+
+
 @pytest.mark.parametrize("err, substep_block, kind", [
     (_newton("mechanics", [[1.0]]), None, "mechanics line search"),
     (_newton("mechanics", [[1.0]], "no convergence in 25 iterations"), None, "mechanics"),

@@ -61,7 +61,7 @@ class Row:
     setting: str
     overrides: dict = field(default_factory=dict)
     boundary_temperature: Callable | float | None = None
-    substep_factor: float | None = None  #: (T, phi) substep = factor x THERMAL_SUBSTEP
+    substep: float | None = None  #: (T, phi) substep [s] (None: the case's THERMAL_SUBSTEP)
     fixed: bool = False  #: u = 0 on all four sides, no pins
     damage_control: bool = True  #: False: plain cut-back / regrowth, no target_change
     size: int | None = None  #: cells per side at every matrix size (the row is about it)
@@ -94,14 +94,16 @@ def _expect_thaw(rec):
 THAW = "thaw"
 
 ROWS = [
-    Row("reference", "Case I as is (193 K boundary, substep <= 0.02 s, dt <= 0.25 s)"),
-    Row("substep-10x", "(T, phi) substep 10x the default: 0.2 s", substep_factor=10.0),
-    Row("substep-100x", "(T, phi) substep 100x the default: 2 s (end time 2 s)",
-        substep_factor=100.0, ci_size=6, min_end_time=2.0),
-    Row("step-10x", "every block 10x: dt = substep = 0.2 s, no damage-increment control",
-        substep_factor=10.0, damage_control=False),
-    Row("step-100x", "every block 100x: dt = substep = 2 s, no damage-increment control "
-        "(end time 2 s)", substep_factor=100.0, damage_control=False, min_end_time=2.0),
+    Row("reference", f"Case I as is (193 K boundary, substep <= {THERMAL_SUBSTEP:g} s, "
+        "dt <= 0.25 s)"),
+    Row("substep-0.2s", "(T, phi) substep 0.2 s (10x backward Euler's 0.02 s of sessions "
+        "1-8, 5x BDF2's 0.04 s)", substep=0.2),
+    Row("substep-2s", "(T, phi) substep 2 s, 50-100x the default (end time 2 s)",
+        substep=2.0, ci_size=6, min_end_time=2.0),
+    Row("step-0.2s", "every block: dt = substep = 0.2 s, no damage-increment control",
+        substep=0.2, damage_control=False),
+    Row("step-2s", "every block: dt = substep = 2 s, no damage-increment control "
+        "(end time 2 s)", substep=2.0, damage_control=False, min_end_time=2.0),
     Row("M=1e-3", "mobility M = 1e-3 m^3/(J s) (1000x)", {"M": 1e-3}),
     Row("M=1e-8", "mobility M = 1e-8 m^3/(J s) (1/100)", {"M": 1e-8}),
     Row("K/mu=1e4", "near-incompressible K = 1e4 mu = 1e8 Pa (mixed u-p)", {"K": 1e8},
@@ -149,8 +151,8 @@ def build_scene(row: Row, size: int | None = None, end_time: float | None = None
                      overrides={**row.overrides, **({} if bt is None else
                                                     {"boundary_temperature": bt})})
     scene = case.scene
-    if row.substep_factor is not None:
-        h = row.substep_factor * THERMAL_SUBSTEP
+    if row.substep is not None:
+        h = row.substep
         dt = min(max(scene.dt, h), end) if row.damage_control else h
         scene = dataclasses.replace(scene, substep=h, dt=dt)
     if not row.damage_control:

@@ -17,6 +17,7 @@ import time
 import pytest
 
 from ngcryo import __version__
+from ngcryo.cases import THERMAL_SUBSTEP
 from ngcryo.cli import main
 from ngcryo.study import (ResultsTable, Study, StudyError, build_case, cooling_ramp,
                           load_results, run_hash)
@@ -287,4 +288,4 @@ def test_time_resolution_is_a_run_input_only_when_given(tmp_path):
     assert fine.hash != plain.hash
     scene = build_case(fine.inputs).scene
     assert scene.substep == 0.005 and scene.time_step.target_change["d"] == 0.001
-    assert build_case(plain.inputs).scene.substep == 0.02
+    assert build_case(plain.inputs).scene.substep == THERMAL_SUBSTEP  # the case's default
