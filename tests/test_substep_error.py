@@ -10,9 +10,9 @@ Independent truths:
   follows from the scheme alone (checked here by solving one BDF2 step of that ODE);
 * backward Euler with the local error held at ``tol`` per substep has a global error
   ``O(sqrt(tol))`` and needs ``O(1 / sqrt(tol))`` substeps: on linear heat conduction a
-  quarter of the tolerance halves the error against a run with fixed substeps of 0.005 s
-  (80x shorter than the controlled ones on average), and doubles the substeps (measured:
-  1.83 and 1.74); BDF2, a second-order method, has ``O(tol^(2/3))`` and
+  quarter of the tolerance halves the error against a run with fixed BDF2 substeps of
+  0.02 s (within 7e-8 K of one with 0.005 s substeps, 1e4x below the controlled runs'
+  errors), and doubles the substeps (measured: 1.83 and 1.74); BDF2, a second-order method, has ``O(tol^(2/3))`` and
   ``O(tol^(-1/3))``: a quarter of the tolerance divides the error by 4^(2/3) = 2.5 and
   multiplies the substeps by 4^(1/3) = 1.6;
 * a checkpoint carries the substep history, so a resumed run takes the uninterrupted
@@ -120,8 +120,9 @@ def _run(scene):
 
 @pytest.fixture(scope="module")
 def reference():
-    """Fixed BDF2 substeps of 0.005 s (time error ~ 1e-6 K, below the controlled runs')."""
-    return _run(_scene(substep=0.005, scheme="bdf2"))
+    """Fixed BDF2 substeps of BASE = 0.02 s: 6.6e-8 K from fixed 0.005 s substeps
+    (measured), 1e4x below the smallest error of the controlled runs (1e-3 K)."""
+    return _run(_scene(substep=BASE, scheme="bdf2"))
 
 
 @pytest.mark.parametrize("scheme, tolerance, ratios", [
