@@ -131,8 +131,9 @@ def reference():
 def test_global_error_falls_at_the_schemes_rate_when_the_tolerance_is_quartered(
         reference, scheme, tolerance, ratios):
     """Error ratio 4^(p/(p+1)) and substep ratio 4^(1/(p+1)) for order p (1 or 2), within
-    -23 % / +30 % (the ramp from the first substep of 0.02 s and the one substep per step
-    at least are counts the tolerance does not set: measured 0.87x of both for BDF2).
+    -20 % / +30 % (backward Euler: 1.6-2.6, as before; the ramp from the first substep of
+    0.02 s and the one substep per step at least are counts the tolerance does not set:
+    measured 0.87x of both for BDF2).
     BDF2 at a 10x tighter tolerance: at 0.01 K its substeps reach the step (2 s) over most
     of the run, where the tolerance does not bind."""
     ref, _ = reference
@@ -143,8 +144,8 @@ def test_global_error_falls_at_the_schemes_rate_when_the_tolerance_is_quartered(
         counts.append(substeps)
     print(f"{scheme}: T errors {errors} K, substeps {counts}")
     error_ratio, count_ratio = ratios
-    assert 0.77 * error_ratio <= errors[0] / errors[1] <= 1.3 * error_ratio
-    assert 0.77 * count_ratio <= counts[1] / counts[0] <= 1.3 * count_ratio
+    assert 0.8 * error_ratio <= errors[0] / errors[1] <= 1.3 * error_ratio
+    assert 0.8 * count_ratio <= counts[1] / counts[0] <= 1.3 * count_ratio
 
 
 @pytest.mark.parametrize("scheme", ["backward-euler", "bdf2"])
