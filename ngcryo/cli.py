@@ -29,7 +29,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float, default=None, help="largest time step [s]")
     r.add_argument("--end-time", type=float, default=None, help="end time [s]")
     r.add_argument("--substep", type=float, default=None, metavar="H",
-                   help="largest (T, phi) substep [s] (default 0.02; smaller for a "
+                   help="largest (T, phi) substep [s] (default 0.04; smaller for a "
                         "time-converged max d at fine meshes, docs/cases.md)")
     r.add_argument("--damage-increment", type=float, default=None, metavar="X",
                    help="wanted largest change of d per step (default 0.005)")

@@ -95,7 +95,7 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "mesh_size": ("size", ALL_CASES, "cells per side (case1/2, int >= 2) or maxh [m] (case3/4)"),
     "dt": ("positive", ALL_CASES, "largest time step [s]"),
     "end_time": ("positive", ALL_CASES, "simulated end time [s]"),
-    "substep": ("positive", ALL_CASES, "largest (T, phi) substep [s] (default 0.02)"),
+    "substep": ("positive", ALL_CASES, "largest (T, phi) substep [s] (default 0.04)"),
     "damage_increment": ("fraction", ALL_CASES,
                          "wanted largest change of d per step (default 0.005)"),
     "period": ("positive", ("case3",), "freeze-thaw period [s] of case3"),
