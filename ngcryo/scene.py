@@ -145,6 +145,12 @@ class TimeStepOptions:
             solutions (``DamageField.update_history``); default False: at the step's end
             only. The stress spike of a node that freezes within a step is then not missed
             between two mechanics solves.
+        samples_per_substep: with ``sample_history``, psi_0 is taken at this many equally
+            spaced instants of every substep (ending at its end; the step's end itself is
+            the step's own solution), T and phi linear in time between the substep's two
+            levels; default 1 (the substep ends). Where two fronts meet, psi_0 peaks
+            sharply inside a substep: 2 (the midpoints too) recovers about half of the max d
+            lost to a 0.04 s substep, at no extra solve (docs/modelling-choices.md).
     """
 
     cutback: float = 0.5
@@ -158,6 +164,7 @@ class TimeStepOptions:
     substep_max: float | None = None
     substep_scheme: str = "backward-euler"
     sample_history: bool = False
+    samples_per_substep: int = 1
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -178,6 +185,12 @@ class TimeStepOptions:
                              "None or a finite number > 0")
         for name in ("predictor", "adapt_substeps", "sample_history"):
             require_bool(self, name)
+        if not (_integer(self.samples_per_substep) and 1 <= self.samples_per_substep <= 16):
+            raise ValueError(f"TimeStepOptions.samples_per_substep = "
+                             f"{self.samples_per_substep!r}: must be an int in [1, 16]")
+        if self.samples_per_substep > 1 and not self.sample_history:
+            raise ValueError(f"TimeStepOptions.samples_per_substep = "
+                             f"{self.samples_per_substep!r} needs sample_history = True")
         if self.substep_scheme not in SUBSTEP_SCHEMES:
             raise ValueError(f"TimeStepOptions.substep_scheme = {self.substep_scheme!r}: "
                              f"allowed {list(SUBSTEP_SCHEMES)}")

@@ -351,9 +351,10 @@ class Simulation:
         ``h * clamp(0.9 err^(-1/3), cutback, growth)``; until three levels exist, backward
         Euler's estimate, an upper bound of BDF2's error where the solution is smooth.
 
-        ``time_step.sample_history``: the state after every substep but the last is kept in
-        ``ctx.extras["history_samples"]`` as (fraction of the step, {symbol: values}) for
-        the damage history (``DamageField.update_history``).
+        ``time_step.sample_history``: the state after every substep but the last (and, with
+        ``samples_per_substep`` m > 1, at m - 1 instants inside each, :meth:`_sample_substep`)
+        is kept in ``ctx.extras["history_samples"]`` as (fraction of the step, {symbol:
+        values}) for the damage history (``DamageField.update_history``).
         """
         s, ts = self.scene, self.scene.time_step
         block = self.blocks[0]
@@ -425,6 +426,8 @@ class Simulation:
                         f"t = {tau:.6g} s: {err_info}", block.name,
                         err_info.history) from err_info
                 continue
+            if samples is not None:
+                self._sample_substep(samples, symbols, tau, h_try, t0, t1)
             for sym in symbols:
                 if second:
                     self._substep_before2[sym].data = self._substep_before[sym]
@@ -435,10 +438,6 @@ class Simulation:
             h_prev = h_try
             tau += h_try
             count += 1
-            if samples is not None and tau < t1 - 1e-12 * max(t1, 1.0):  # (the end: the step)
-                samples.append(((tau - t0) / (t1 - t0),
-                                {sym: self.store.gf[sym].vec.FV().NumPy().copy()
-                                 for sym in symbols}))
             if rep.iterations <= 4 or not ts.adapt_substeps:
                 h = min(max(h, h_try) * ts.growth, cap)
             elif rep.iterations > 8:
@@ -451,6 +450,23 @@ class Simulation:
             self._substep_pending = (h_prev, h_prev2)
         self._set_time_level(symbols, t1 - t0, None)  # the quasi-static blocks' step
         return block.name, iterations, factorizations, count
+
+    def _sample_substep(self, samples, symbols, tau, h, t0, t1) -> None:
+        """Append the history samples of the accepted substep (tau, tau + h) of the step
+        (t0, t1): ``time_step.samples_per_substep`` equally spaced instants ending at its
+        end, T and phi linear in time between gf_old (its start) and gf (its end); the
+        step's end is left out (the step's own solution)."""
+        m = self.scene.time_step.samples_per_substep
+        for k in range(1, m + 1):
+            t = tau + h * k / m
+            if t >= t1 - 1e-12 * max(t1, 1.0):
+                break
+            w = k / m
+            samples.append(((t - t0) / (t1 - t0), {
+                sym: (self.store.gf[sym].vec.FV().NumPy().copy() if k == m else
+                      (1 - w) * self.store.gf_old[sym].vec.FV().NumPy()
+                      + w * self.store.gf[sym].vec.FV().NumPy())
+                for sym in symbols}))
 
     def _set_time_level(self, symbols, h: float, h_prev: float | None) -> None:
         """Step parameters of a substep of length ``h`` after one of ``h_prev`` (None: no

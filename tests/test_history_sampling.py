@@ -23,10 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.solver_options import fixed_steps  # noqa: E402
 
 
-def _fixed(dt, substep, sample, n=8, end=0.2):
+def _fixed(dt, substep, sample, n=8, end=0.2, per_substep=1):
     scene = fixed_steps(case1(n=n, dt=dt, end_time=end).scene, substep, rtol=1e-8)
     return dataclasses.replace(scene, time_step=dataclasses.replace(
-        scene.time_step, sample_history=sample))
+        scene.time_step, sample_history=sample, samples_per_substep=per_substep))
 
 
 def _run(scene):
@@ -67,6 +67,39 @@ def test_sampling_endpoints_and_inner_instants():
     assert np.all(sampled >= plain) and float(np.max(sampled - plain)) > 1e-6 * scale
 
 
+def test_samples_inside_substeps():
+    """samples_per_substep = 4 in the step 0.40-0.45 s (16^2, substeps 0.01 s, the front
+    through the first elements), solved but not accepted. Its instants nest: every 4th is a
+    substep end (m = 1), every 2nd a substep end or midpoint (m = 2), all four substep ends
+    inside the step; a quarter-point is the mean of its neighbours (T, phi linear in time
+    between levels). H, a maximum over more instants of the same path, is raised somewhere
+    (psi_0 peaks inside a substep where the front passes) and lowered nowhere by each
+    refinement."""
+    sim = Simulation(_fixed(0.05, 0.01, True, n=16, end=1.0, per_substep=4))
+    steps = sim.steps()
+    for _ in range(8):
+        next(steps)
+    assert sim.t == pytest.approx(0.4)
+    sim._try_step(0.05)
+    store, damage = sim.store, sim.fields["damage"]
+    samples = sim.ctx.extras["history_samples"]
+    assert [round(t, 12) for t, _ in samples] == [round(0.05 * k, 12) for k in range(1, 20)]
+    for (_, before), (_, mid), (_, after) in zip(samples[1::2], samples[2::2], samples[3::2]):
+        for sym in ("T", "phi"):
+            np.testing.assert_allclose(mid[sym], 0.5 * (before[sym] + after[sym]),
+                                       rtol=1e-14, atol=1e-12)
+
+    def history(subset):
+        damage.restore_history()
+        damage.update_history(damage._psi0, store, subset)
+        return damage.history.vec.FV().NumPy().copy()
+
+    h1, h2, h4 = history(samples[3::4]), history(samples[1::2]), history(samples)
+    scale = float(np.max(h1))
+    for coarse, fine in ((h1, h2), (h2, h4)):
+        assert np.all(fine >= coarse) and float(np.max(fine - coarse)) > 1e-3 * scale
+
+
 def test_a_step_of_one_substep_is_not_sampled():
     """dt = substep: no instant inside a step, the run equals the unsampled one exactly."""
     a, _ = _run(_fixed(0.02, 0.02, False, end=0.1))
@@ -97,3 +130,8 @@ def test_sample_history_needs_substeps():
         scene.validate()
     with pytest.raises(ValueError, match=r"TimeStepOptions\.sample_history"):
         TimeStepOptions(sample_history=1)
+    for bad in (0, 17, 1.5, True):
+        with pytest.raises(ValueError, match=r"TimeStepOptions\.samples_per_substep = "):
+            TimeStepOptions(sample_history=True, samples_per_substep=bad)
+    with pytest.raises(ValueError, match=r"samples_per_substep = 2 needs sample_history"):
+        TimeStepOptions(samples_per_substep=2)
