@@ -808,8 +808,10 @@ def summary(sim, wall_time: float | None = None) -> dict:
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
     block), ``factorizations``, ``retries``, ``substeps`` (multirate (T, phi) substeps),
     ``substep_retries`` (failed (T, phi) substeps, cut back and redone), ``unconverged_steps``
-    (steps accepted at the staggered pass limit), ``step_wall`` [s]; plus ``time``
-    (simulated, [s]) and ``wall_time`` [s] as given.
+    (steps accepted at the staggered pass limit), ``step_wall`` [s] (failed attempts
+    included) and ``block_wall`` [s] (per block: its solves, the damage history's update
+    included; the rest of ``step_wall`` is the step control, bounds checks and the
+    staggered change norms); plus ``time`` (simulated, [s]) and ``wall_time`` [s] as given.
 
     Parameters
     ----------
@@ -842,9 +844,12 @@ def summary(sim, wall_time: float | None = None) -> dict:
         h = sim.fields["damage"].history.vec.FV().NumPy()
         out["H_max"] = _finite_or_none(np.max(h)) if h.size else 0.0
     newton: dict = {}
+    block_wall: dict = {}
     for info in sim.history:
         for block, its in info.report.newton_iterations.items():
             newton[block] = newton.get(block, 0) + int(its)
+        for block, seconds in getattr(info.report, "block_wall", {}).items():
+            block_wall[block] = block_wall.get(block, 0.0) + float(seconds)
     out.update({
         "passes": int(sum(i.report.passes for i in sim.history)),
         "newton_iterations": newton,
@@ -855,6 +860,7 @@ def summary(sim, wall_time: float | None = None) -> dict:
                                    for i in sim.history)),
         "unconverged_steps": int(sum(not i.report.converged for i in sim.history)),
         "step_wall": float(sum(i.wall for i in sim.history)),
+        "block_wall": block_wall,
         "wall_time": None if wall_time is None else float(wall_time),
     })
     return out

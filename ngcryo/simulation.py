@@ -202,8 +202,9 @@ class Simulation:
             failures = []
             attempts = []
             self._substep_retries = 0
+            wall0 = _time.perf_counter()  # (the step's wall includes its failed attempts)
+            block_wall0 = {b.name: b.wall for b in self.blocks}
             while True:
-                wall0 = _time.perf_counter()
                 try:
                     lands = next_target - (self.t + step_dt) <= 1e-9 * step_dt
                     report = self._try_step(step_dt, force=lands)
@@ -232,6 +233,7 @@ class Simulation:
                             {b.name: b.symbols for b in self.blocks},
                             None if s.substep is None else self.blocks[0].name)) from err
             report.substep_retries = self._substep_retries
+            report.block_wall = {b.name: b.wall - block_wall0[b.name] for b in self.blocks}
             if self._substep_pending is not None:  # the substep history of error control
                 self._commit_substep_history()
             self.store.accept()

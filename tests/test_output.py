@@ -287,14 +287,15 @@ def test_summary_extrema_and_counters(tmp_path):
     assert s["phi_min"] == pytest.approx(0.0, abs=1e-14) and s["phi_max"] == pytest.approx(1.0)
     assert "d_max" not in s and "P22_abs_max" not in s
     assert (s["steps"], s["passes"], s["factorizations"], s["retries"]) == (0, 0, 0, 0)
-    assert s["wall_time"] == 1.5 and s["time"] == 0.0
+    assert s["wall_time"] == 1.5 and s["time"] == 0.0 and s["block_wall"] == {}
     path = output.write_summary(tmp_path / "out" / "summary.json", s)
     assert json.loads(path.read_text()) == s
 
 
 def test_summary_of_uniaxial_run(uniaxial):
     """Peak |P22| equals eq. (P22) at lambda_2 = 1.2; |P11|, |P12| ~ 0; the cost counters
-    equal the sums over sim.history (4 steps, one pass each)."""
+    equal the sums over sim.history (4 steps, one pass each); each step's block wall is
+    part of its step wall (the parts cannot exceed the whole)."""
     sim, _ = uniaxial
     s = output.summary(sim, wall_time=2.0)
     exact = analytical_P22(LAMBDA2_MAX, sim.scene.material.elastic)
@@ -305,6 +306,12 @@ def test_summary_of_uniaxial_run(uniaxial):
     assert s["newton_iterations"] == {
         "mechanics": sum(i.report.newton_iterations["mechanics"] for i in sim.history)}
     assert s["factorizations"] == sum(i.report.factorizations for i in sim.history)
+    for info in sim.history:
+        assert set(info.report.block_wall) == {"mechanics"}
+        assert 0.0 < info.report.block_wall["mechanics"] <= info.wall
+    assert s["block_wall"]["mechanics"] == pytest.approx(
+        sum(i.report.block_wall["mechanics"] for i in sim.history), rel=1e-12)
+    assert s["block_wall"]["mechanics"] <= s["step_wall"]
     json.dumps(s, allow_nan=False)
 
 

@@ -9,6 +9,7 @@ contributes its residual -- the derivative of its energy with respect to its own
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -74,6 +75,7 @@ class Block:
         self.fields = list(fields)
         self.store, self.ctx = store, ctx
         self.name = "+".join(f.name for f in self.fields)
+        self.wall = 0.0  # seconds spent in solve(), hooks included, over the whole run
         self.symbols = [s for f in self.fields for s in f.symbols]
         self.options = options or NewtonOptions()
         spaces = [store.spaces[s] for s in self.symbols]
@@ -181,7 +183,15 @@ class Block:
         self._inputs_at_solve = None
 
     def solve(self, t: float, first_pass: bool, force: bool = False) -> NewtonReport:
-        """Newton on this block at time t; the result is written to the store."""
+        """Newton on this block at time t; the result is written to the store. Its wall
+        time, hooks (the damage history's update) included, is added to ``wall``."""
+        start = time.perf_counter()
+        try:
+            return self._solve(t, first_pass, force)
+        finally:
+            self.wall += time.perf_counter() - start
+
+    def _solve(self, t: float, first_pass: bool, force: bool) -> NewtonReport:
         if not force and not self.inputs_changed():
             self.last_report = NewtonReport()
             return self.last_report

@@ -40,7 +40,8 @@ class StaggeredOptions:
 class StepReport:
     """What one time step cost: staggered passes, Newton iterations and factorizations;
     accepted (T, phi) substeps and the failed ones (``substep_retries``: cut back and redone,
-    in all attempts of the step)."""
+    in all attempts of the step); ``block_wall``: seconds in each block's solves, in all
+    attempts of the step (set by ``Simulation.steps``)."""
 
     passes: int = 0
     converged: bool = True
@@ -49,6 +50,7 @@ class StepReport:
     changes: list = field(default_factory=list)
     substeps: int = 0
     substep_retries: int = 0
+    block_wall: dict = field(default_factory=dict)
 
 
 class StaggeredScheme:
