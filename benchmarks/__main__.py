@@ -11,6 +11,7 @@
     python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
     python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3]
     python -m benchmarks.time_convergence fixed|adaptive N END ...   (one Case I run, JSON)
+    python -m benchmarks.merge_point [--substep H] [--dt DT] ...   (one Case II run, JSON)
     python -m benchmarks.scheme_cost REPEATS N END   (backward Euler vs BDF2 + sampling, medians)
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the

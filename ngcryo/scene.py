@@ -148,9 +148,10 @@ class TimeStepOptions:
         samples_per_substep: with ``sample_history``, psi_0 is taken at this many equally
             spaced instants of every substep (ending at its end; the step's end itself is
             the step's own solution), T and phi linear in time between the substep's two
-            levels; default 1 (the substep ends). Where two fronts meet, psi_0 peaks
-            sharply inside a substep: 2 (the midpoints too) recovers about half of the max d
-            lost to a 0.04 s substep, at no extra solve (docs/modelling-choices.md).
+            levels; default 1 (the substep ends). No extra solve, one psi_0 evaluation
+            per sample and staggered pass. Where two fronts meet (Case II 32^2) 2 or 4
+            moved d there by +1.2 / +0.6 %, within the scatter that other step sequences
+            give (docs/modelling-choices.md, "The (T, phi) substep cap of BDF2").
     """
 
     cutback: float = 0.5

@@ -106,3 +106,17 @@ def test_cli_records_the_time_resolution_and_resume_keeps_it(tmp_path, capsys):
     err = capsys.readouterr().err
     assert status == 2
     assert "--substep 0.01 differs from the interrupted run's 0.005" in err
+
+
+def test_stated_defaults_are_the_cases_values():
+    """The defaults written out in ``ngcryo run --help`` and in a study's parameter table
+    (cli.py does not import ngcryo.cases, hence NGSolve, to build its parser) are the
+    values the cases use."""
+    from ngcryo.study import RUN_PARAMETERS
+
+    help_text = " ".join(cli._parser()._subparsers._group_actions[0].choices["run"]
+                         .format_help().split())
+    for name, value in (("substep", THERMAL_SUBSTEP), ("damage_increment", DAMAGE_INCREMENT)):
+        stated = f"(default {value:g}"
+        assert stated in RUN_PARAMETERS[name][2], name
+        assert stated in help_text, name
