@@ -806,7 +806,7 @@ def summary(sim, wall_time: float | None = None) -> dict:
     ``P22_abs_max``, ``P12_abs_max`` [Pa], ``psi_el_max`` and ``H_max`` [J/m^3] (H over its
     quadrature-point values, exact), present only when the field is active. Cost counters
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
-    block), ``factorizations``, ``retries``, ``substeps`` (multirate (T, phi) substeps),
+    block), ``factorizations`` (all blocks; per block in ``block_factorizations``), ``retries``, ``substeps`` (multirate (T, phi) substeps),
     ``substep_retries`` (failed (T, phi) substeps, cut back and redone), ``unconverged_steps``
     (steps accepted at the staggered pass limit), ``step_wall`` [s] (failed attempts
     included) and ``block_wall`` [s] (per block: its solves, the damage history's update
@@ -845,15 +845,19 @@ def summary(sim, wall_time: float | None = None) -> dict:
         out["H_max"] = _finite_or_none(np.max(h)) if h.size else 0.0
     newton: dict = {}
     block_wall: dict = {}
+    block_factorizations: dict = {}
     for info in sim.history:
         for block, its in info.report.newton_iterations.items():
             newton[block] = newton.get(block, 0) + int(its)
         for block, seconds in getattr(info.report, "block_wall", {}).items():
             block_wall[block] = block_wall.get(block, 0.0) + float(seconds)
+        for block, count in getattr(info.report, "block_factorizations", {}).items():
+            block_factorizations[block] = block_factorizations.get(block, 0) + int(count)
     out.update({
         "passes": int(sum(i.report.passes for i in sim.history)),
         "newton_iterations": newton,
         "factorizations": int(sum(i.report.factorizations for i in sim.history)),
+        "block_factorizations": block_factorizations,
         "retries": int(sum(i.retries for i in sim.history)),
         "substeps": int(sum(getattr(i.report, "substeps", 0) for i in sim.history)),
         "substep_retries": int(sum(getattr(i.report, "substep_retries", 0)

@@ -319,6 +319,7 @@ class Simulation:
             name, iterations, factorizations, count = sub
             report.newton_iterations[name] = iterations
             report.factorizations += factorizations
+            report.block_factorizations[name] = factorizations
             report.substeps = count
         self._check_bounds()
         return report

@@ -235,7 +235,8 @@ def _compare_runs(a, b, tol=1e-7):
     """Same summary (but wall times and solver counters), same profiles.csv, same VTK file
     list, same final fields (relative to each field's max)."""
     sa, sb = (json.loads((Path(o) / "summary.json").read_text()) for o in (a, b))
-    skip = {"wall_time", "step_wall", "block_wall", "newton_iterations", "factorizations"}
+    skip = {"wall_time", "step_wall", "block_wall", "newton_iterations", "factorizations",
+            "block_factorizations"}
     for key in sa:
         if key in skip:
             continue

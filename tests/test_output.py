@@ -306,6 +306,7 @@ def test_summary_of_uniaxial_run(uniaxial):
     assert s["newton_iterations"] == {
         "mechanics": sum(i.report.newton_iterations["mechanics"] for i in sim.history)}
     assert s["factorizations"] == sum(i.report.factorizations for i in sim.history)
+    assert s["block_factorizations"] == {"mechanics": s["factorizations"]}
     for info in sim.history:
         assert set(info.report.block_wall) == {"mechanics"}
         assert 0.0 < info.report.block_wall["mechanics"] <= info.wall
@@ -346,3 +347,22 @@ def test_scalar_fields_with_damage_include_projected_history():
     assert f["H"].space.type == "l2ho"
     with pytest.raises(ValueError, match="inactive"):
         output.scalar_fields(sim, ["T"])
+
+
+def test_summary_cost_per_block_adds_up():
+    """A multirate Case I run (8^2, 0.3 s, with retries of its first step): the per-block
+    factorizations add up to the total, every block has its wall time, and the blocks'
+    walls (all attempts) stay within the steps' walls (all attempts)."""
+    from ngcryo.cases import case1
+
+    sim = Simulation(case1(n=8, end_time=0.3).scene)
+    sim.run()
+    s = output.summary(sim)
+    blocks = {b.name for b in sim.blocks}
+    assert set(s["block_factorizations"]) == set(s["block_wall"]) == blocks
+    assert sum(s["block_factorizations"].values()) == s["factorizations"] > 0
+    assert s["retries"] > 0
+    for info in sim.history:
+        assert sum(info.report.block_wall.values()) <= info.wall
+    assert sum(s["block_wall"].values()) <= s["step_wall"]
+    assert min(s["block_wall"].values()) > 0.0

@@ -40,8 +40,9 @@ class StaggeredOptions:
 class StepReport:
     """What one time step cost: staggered passes, Newton iterations and factorizations;
     accepted (T, phi) substeps and the failed ones (``substep_retries``: cut back and redone,
-    in all attempts of the step); ``block_wall``: seconds in each block's solves, in all
-    attempts of the step (set by ``Simulation.steps``)."""
+    in all attempts of the step); ``block_factorizations``: the factorizations per block
+    (of the accepted attempt, like the Newton counts); ``block_wall``: seconds in each
+    block's solves, in all attempts of the step (set by ``Simulation.steps``)."""
 
     passes: int = 0
     converged: bool = True
@@ -50,6 +51,7 @@ class StepReport:
     changes: list = field(default_factory=list)
     substeps: int = 0
     substep_retries: int = 0
+    block_factorizations: dict = field(default_factory=dict)
     block_wall: dict = field(default_factory=dict)
 
 
@@ -80,6 +82,8 @@ class StaggeredScheme:
                 report.newton_iterations[block.name] = (
                     report.newton_iterations.get(block.name, 0) + r.iterations)
                 report.factorizations += r.factorizations
+                report.block_factorizations[block.name] = (
+                    report.block_factorizations.get(block.name, 0) + r.factorizations)
             report.passes = k + 1
             if len(blocks) == 1:
                 return report
