@@ -87,6 +87,7 @@ class Simulation:
         bcs = self._dirichlet_bcs()
         fixed = self._pinned_dofs()
         self.compile = _compile_mode(scene.compile, self.store)
+        self.ctx.extras["compile"] = self.compile  # (also of the damage history's psi_0)
         self.blocks = [Block([self.fields[f] for f in group], self.store, self.ctx, bcs, fixed,
                              scene.newton_options(group), compile=self.compile,
                              lazy={s: tol for f in group

@@ -44,3 +44,25 @@ def test_real_falls_back_to_fast_with_a_warning():
         integral = _integrals({"one": (_NoCompiler(CoefficientFunction(3.0)), dx)}, "real")
     # the fallback form is the same integral: 3 over the unit square
     assert Integrate(integral, mesh) == pytest.approx(3.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["none", "fast", "real"])
+def test_compiled_coefficient_function_is_the_same_function(mode):
+    """compiled(cf, mode) (the forms' densities and the damage history's psi_0) integrates
+    to the exact value of the uncompiled function: int_0^1 int_0^1 x y + exp(x) = 1/4 + e - 1."""
+    import math
+
+    from ngsolve import exp, x, y
+
+    from ngcryo.compiling import compiled
+
+    mesh = MakeStructured2DMesh(nx=4, ny=4)
+    value = Integrate(compiled(x * y + exp(x), mode), mesh, order=12)
+    assert value == pytest.approx(0.25 + math.e - 1.0, rel=1e-12)
+
+
+def test_compiled_names_the_allowed_modes():
+    from ngcryo.compiling import compiled
+
+    with pytest.raises(ValueError, match=r"compile = 'auto': must be one of \['none', 'fast', 'real'\]"):
+        compiled(CoefficientFunction(1.0), "auto")

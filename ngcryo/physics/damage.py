@@ -20,6 +20,7 @@ import numpy as np
 from ngsolve import H1, GridFunction, dx
 from ngsolve.comp import IntegrationRuleSpace
 
+from ..compiling import compiled
 from ..constitutive import crack_density, degradation
 from .base import Context, Field, State
 
@@ -57,12 +58,14 @@ class DamageField(Field):
     def before_solve(self, store, ctx: Context) -> bool:
         """Update H from the current undegraded elastic energy (and, with
         ``ctx.extras["history_samples"]``, at the substep instants inside the step); skip
-        if H did not grow."""
+        if H did not grow. psi_0 is compiled like the forms (``ctx.extras["compile"]``:
+        C++ above ``AUTO_REAL_NDOF`` unknowns, where its evaluation at every quadrature
+        point and history sample is a large part of the damage block's cost)."""
         if "mechanics" not in ctx.active:
             return False
         if self._psi0 is None:
-            self._psi0 = ctx.extras["fields"]["mechanics"].undegraded_energy(
-                store.state(), ctx).Compile()
+            self._psi0 = compiled(ctx.extras["fields"]["mechanics"].undegraded_energy(
+                store.state(), ctx), ctx.extras.get("compile", "fast"))
         return self.update_history(self._psi0, store,
                                    ctx.extras.get("history_samples")) > 0.0
 

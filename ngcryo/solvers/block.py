@@ -10,11 +10,11 @@ contributes its residual -- the derivative of its energy with respect to its own
 from __future__ import annotations
 
 import time
-import warnings
 
 import numpy as np
 from ngsolve import BilinearForm, CoefficientFunction, FESpace, GridFunction, Variation
 
+from ..compiling import compiled
 from ..physics.base import Context
 from ..store import FieldStore
 from .newton import NewtonOptions, NewtonReport, newton_solve
@@ -223,27 +223,10 @@ class Block:
 
 
 def _integrals(terms: dict, compile: str):
-    """Sum of ``density * measure`` over named terms.
-
-    ``compile``: ``"none"``, ``"fast"`` (NGSolve's ``Compile()``, 4-5x faster assembly) or
-    ``"real"`` (``Compile(realcompile=True)``: C++ code through the system compiler, another
-    1.2-1.8x on the (T, phi) residual and tangent and 1.0-1.6x on mechanics at 100^2
-    (benchmarks/RESULTS.md, "compile-modes"), for 1-3 min of g++ per process). If the C++
-    build fails (no compiler), the term falls back to ``"fast"`` with a warning.
-    """
-    if compile not in ("none", "fast", "real"):
-        raise ValueError(f"compile = {compile!r}: must be 'none', 'fast' or 'real'")
+    """Sum of ``density * measure`` over named terms, each density compiled by ``compile``
+    (:func:`ngcryo.compiling.compiled`: ``"none"``, ``"fast"`` or ``"real"``)."""
     total = None
     for density, measure in terms.values():
-        if compile == "real":
-            try:
-                density = density.Compile(realcompile=True, wait=True)
-            except Exception as err:  # no C++ compiler, or it failed: stay correct
-                warnings.warn(f"compile='real' failed ({err}); using compile='fast'",
-                              RuntimeWarning, stacklevel=2)
-                density = density.Compile()
-        elif compile == "fast":
-            density = density.Compile()
-        integral = density * measure
+        integral = compiled(density, compile) * measure
         total = integral if total is None else total + integral
     return total

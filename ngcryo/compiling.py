@@ -1,0 +1,31 @@
+"""Compiling coefficient functions: one rule for the forms and the history's psi_0.
+
+``"none"``: as built; ``"fast"``: NGSolve's ``Compile()`` (4-5x faster assembly than none);
+``"real"``: ``Compile(realcompile=True)``, C++ through the system compiler (another
+1.2-1.8x on the (T, phi) residual and tangent, 1.0-1.6x on mechanics at 100^2, 1.9x on
+psi_0 at the quadrature points of Case III's paper mesh; benchmarks/RESULTS.md,
+"compile-modes" and "Ad-hoc runs of session 10"), for 1-3 min of g++ per process. If the
+C++ build fails (no compiler), the function falls back to ``"fast"`` with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+__all__ = ["MODES", "compiled"]
+
+MODES = ("none", "fast", "real")
+
+
+def compiled(cf, mode: str):
+    """``cf`` compiled by ``mode`` (one of ``MODES``)."""
+    if mode not in MODES:
+        raise ValueError(f"compile = {mode!r}: must be one of {list(MODES)}")
+    if mode == "real":
+        try:
+            return cf.Compile(realcompile=True, wait=True)
+        except Exception as err:  # no C++ compiler, or it failed: stay correct
+            warnings.warn(f"compile='real' failed ({err}); using compile='fast'",
+                          RuntimeWarning, stacklevel=3)
+            return cf.Compile()
+    return cf.Compile() if mode == "fast" else cf
