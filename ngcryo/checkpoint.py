@@ -141,7 +141,7 @@ def fingerprint(sim) -> dict:
         "substep": _plain(getattr(s, "substep", None)),
     }
     for key, default in (("substep_scheme", "backward-euler"), ("sample_history", False),
-                         ("samples_per_substep", 1)):
+                         ("samples_per_substep", 1), ("predictor_order", 1)):
         if fp["time_step"].get(key) == default:  # older checkpoints (without it) stay
             del fp["time_step"][key]  # readable
     if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable

@@ -152,6 +152,9 @@ class TimeStepOptions:
             per sample and staggered pass. Where two fronts meet (Case II 32^2) 2 or 4
             moved d there by +1.2 / +0.6 %, within the scatter that other step sequences
             give (docs/modelling-choices.md, "The (T, phi) substep cap of BDF2").
+        predictor_order: extrapolation of a substep's initial guess (with ``predictor``):
+            1, linear from the last two levels (default); 2, quadratic from the last three
+            where they are kept (BDF2 substeps with ``substep_tolerance``), else linear.
     """
 
     cutback: float = 0.5
@@ -166,6 +169,7 @@ class TimeStepOptions:
     substep_scheme: str = "backward-euler"
     sample_history: bool = False
     samples_per_substep: int = 1
+    predictor_order: int = 1
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -189,6 +193,9 @@ class TimeStepOptions:
         if not (_integer(self.samples_per_substep) and 1 <= self.samples_per_substep <= 16):
             raise ValueError(f"TimeStepOptions.samples_per_substep = "
                              f"{self.samples_per_substep!r}: must be an int in [1, 16]")
+        if self.predictor_order not in (1, 2) or not _integer(self.predictor_order):
+            raise ValueError(f"TimeStepOptions.predictor_order = {self.predictor_order!r}: "
+                             "must be 1 (linear) or 2 (quadratic)")
         if self.samples_per_substep > 1 and not self.sample_history:
             raise ValueError(f"TimeStepOptions.samples_per_substep = "
                              f"{self.samples_per_substep!r} needs sample_history = True")

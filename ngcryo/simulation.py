@@ -403,7 +403,8 @@ class Simulation:
             self.time.Set(tau + h_try)
             block.refresh_tangent()  # fresh tangent per substep (see above)
             if h_prev is not None and s.time_step.predictor:
-                self._predict(symbols, h_try / h_prev)
+                self._predict(symbols, h_try, h_prev,
+                              h_prev2 if ts.predictor_order == 2 else None)
             err = None
             try:
                 rep = block.solve(tau + h_try, first_pass=True, force=True)
@@ -558,14 +559,26 @@ class Simulation:
             vec.data = source[sym]
         return carry
 
-    def _predict(self, symbols, ratio: float) -> None:
-        """Initial guess of a substep: linear extrapolation of the last two substeps of this
-        step, ``w = w_n + ratio (w_n - w_{n-1})`` (``ratio`` = new / last substep length),
-        phase fields clipped to [0, 1]. Only within a step, so that the iterates depend only
-        on the state at the step's start (a resumed run repeats the uninterrupted one)."""
+    def _predict(self, symbols, h: float, h_prev: float, h_prev2: float | None) -> None:
+        """Initial guess of a substep of length ``h``: the extrapolation of the last levels,
+        linear from the last two, ``w = w_n + (h / h_prev)(w_n - w_{n-1})``, or, with
+        ``h_prev2`` (``time_step.predictor_order = 2`` and three levels kept: BDF2 with error
+        control), the quadratic through the last three (Lagrange weights at t_n + h of the
+        nodes t_n, t_n - h_prev, t_n - h_prev - h_prev2); phase fields clipped to [0, 1].
+        The levels are those the error control carries (checkpointed), so a resumed run
+        repeats the uninterrupted one."""
+        if h_prev2 is None:
+            weights = (1.0 + h / h_prev, -h / h_prev, 0.0)
+        else:
+            h1, h2 = h_prev, h_prev2
+            weights = ((h + h1) * (h + h1 + h2) / (h1 * (h1 + h2)),
+                       -h * (h + h1 + h2) / (h1 * h2),
+                       h * (h + h1) / ((h1 + h2) * h2))
         for sym in symbols:
-            now = self.store.gf_old[sym].vec.FV().NumPy()
-            guess = now + ratio * (now - self._substep_before[sym].FV().NumPy())
+            guess = (weights[0] * self.store.gf_old[sym].vec.FV().NumPy()
+                     + weights[1] * self._substep_before[sym].FV().NumPy())
+            if h_prev2 is not None:
+                guess += weights[2] * self._substep_before2[sym].FV().NumPy()
             if sym in ("phi", "d"):
                 np.clip(guess, 0.0, 1.0, out=guess)
             self.store.gf[sym].vec.FV().NumPy()[:] = guess

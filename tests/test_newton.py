@@ -153,3 +153,37 @@ def test_first_step_growth_takes_the_load_step():
     # monotone: halved first step, then the line search fails (at iteration 6)
     with pytest.raises(ConvergenceError, match="line search failed"):
         _load_step_problem(None)
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_substep_predictor_is_exact_for_polynomials_of_its_order(order):
+    """The substep predictor (``TimeStepOptions.predictor_order``) extrapolates the last
+    levels at unequal spacings (h = 0.03 s after 0.02 s and 0.01 s): exact for a trajectory
+    of its order (to rounding), wrong for the next order (the quadratic term 7 t^2 of T
+    leaves the linear predictor 7 h (h + h1) = 0.105 K off)."""
+    sim = Simulation(case1(n=2, end_time=0.1).scene)
+    sim.initialise()
+    store = sim.store
+    levels = {"now": 0.05, "before": 0.03, "before2": 0.02}
+    h, t_new = 0.03, 0.08
+
+    def trajectory(t, degree):
+        return {"T": 250.0 + 40.0 * t + (7.0 * t * t if degree == 2 else 0.0),
+                "phi": 0.2 + 3.0 * t + (5.0 * t * t if degree == 2 else 0.0)}
+
+    sim._substep_before = {s: store.gf_old[s].vec.CreateVector() for s in ("T", "phi")}
+    sim._substep_before2 = {s: store.gf_old[s].vec.CreateVector() for s in ("T", "phi")}
+    for degree in (1, 2):
+        for name, t in levels.items():
+            for sym, value in trajectory(t, degree).items():
+                vec = {"now": store.gf_old[sym].vec, "before": sim._substep_before[sym],
+                       "before2": sim._substep_before2[sym]}[name]
+                vec.FV().NumPy()[:] = value
+        sim._predict(("T", "phi"), h, 0.02, 0.01 if order == 2 else None)
+        exact = trajectory(t_new, degree)
+        errors = {s: float(np.max(np.abs(store.gf[s].vec.FV().NumPy() - exact[s])))
+                  for s in ("T", "phi")}
+        if degree <= order:
+            assert errors["T"] < 1e-10 and errors["phi"] < 1e-13, (degree, errors)
+        else:
+            assert errors["T"] == pytest.approx(7.0 * h * (h + 0.02), rel=1e-9)

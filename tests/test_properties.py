@@ -198,6 +198,9 @@ TIME_STEP_RULES = {
         for k, t in v.items()),
     "predictor": lambda v: isinstance(v, bool),
     "adapt_substeps": lambda v: isinstance(v, bool),
+    "predictor_order": lambda v: _int_at_least(1)(v) and v in (1, 2),
+    # alone (sample_history False): only 1; more samples need sample_history = True
+    "samples_per_substep": lambda v: _int_at_least(1)(v) and v == 1,
 }
 NEWTON_RULES = {
     "max_its": _int_at_least(1), "rtol": _open01, "xtol": _open01,
