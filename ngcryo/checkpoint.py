@@ -144,6 +144,8 @@ def fingerprint(sim) -> dict:
                          ("samples_per_substep", 1), ("predictor_order", 1)):
         if fp["time_step"].get(key) == default:  # older checkpoints (without it) stay
             del fp["time_step"][key]  # readable
+    if fp["staggered"].get("contraction_estimate") is False:  # (older checkpoints: unset)
+        del fp["staggered"]["contraction_estimate"]
     if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
         fp["newton_by_field"] = _plain(dict(s.newton_by_field))
     if "damage" in sim.fields:

@@ -211,6 +211,7 @@ NEWTON_RULES = {
 STAGGERED_RULES = {
     "max_its": _int_at_least(1), "rel_tol": _open01, "abs_tol": _finite_at_least(0.0),
     "accept_on_max": lambda v: isinstance(v, bool),
+    "contraction_estimate": lambda v: isinstance(v, bool),
 }
 OPTION_VALUES = st.one_of(ANY, st.integers(-2, 60), st.floats(-1.0, 2.0),
                           st.dictionaries(st.sampled_from(["T", "phi", "d", "x", ""]),

@@ -17,23 +17,49 @@ from ngsolve import GridFunction, Integrate, InnerProduct
 from ..errors import ConvergenceError
 from .options_check import require_bool, require_int, require_number
 
-__all__ = ["StaggeredOptions", "StaggeredScheme", "StepReport"]
+__all__ = ["StaggeredOptions", "StaggeredScheme", "StepReport", "staggered_converged"]
 
 
 @dataclass(frozen=True)
 class StaggeredOptions:
-    """Controls of the staggered loop (RACCOON/MOOSE names)."""
+    """Controls of the staggered loop (RACCOON/MOOSE names).
+
+    ``contraction_estimate``: also accept a pass whose *estimated distance to the fixed
+    point* is below ``rel_tol`` -- rho / (1 - rho) times its change, rho = change / the
+    previous pass's change, the a-posteriori bound of a linear contraction (exact for a
+    scalar one), used only while rho < 1/2 -- rather than waiting for the change itself to
+    fall below it (:func:`staggered_converged`). Default False (the paper's test on the
+    change)."""
 
     max_its: int = 50
     rel_tol: float = 1e-4
     abs_tol: float = 1e-10
     accept_on_max: bool = False
+    contraction_estimate: bool = False
 
     def __post_init__(self):
         require_int(self, "max_its", 1)
         require_number(self, "rel_tol", 0.0, 1.0)
         require_number(self, "abs_tol", 0.0, closed_lo=True)
         require_bool(self, "accept_on_max")
+        require_bool(self, "contraction_estimate")
+
+
+#: largest pass-to-pass contraction rate for which the estimate is trusted
+MAX_CONTRACTION = 0.5
+
+
+def staggered_converged(changes, rel_tol: float, contraction_estimate: bool = False) -> bool:
+    """True when the last staggered pass is accepted: its relative change is at most
+    ``rel_tol``, or (``contraction_estimate``) rho / (1 - rho) * change is, with rho the
+    ratio of the last two changes below ``MAX_CONTRACTION``."""
+    change = changes[-1]
+    if change <= rel_tol:
+        return True
+    if not contraction_estimate or len(changes) < 2 or changes[-2] <= 0.0:
+        return False
+    rho = change / changes[-2]
+    return rho < MAX_CONTRACTION and rho / (1.0 - rho) * change <= rel_tol
 
 
 @dataclass
@@ -87,9 +113,9 @@ class StaggeredScheme:
             report.passes = k + 1
             if len(blocks) == 1:
                 return report
-            change = self.change()
-            report.changes.append(change)
-            if change <= self.options.rel_tol:
+            report.changes.append(self.change())
+            if staggered_converged(report.changes, self.options.rel_tol,
+                                   self.options.contraction_estimate):
                 return report
             for s in self.monitor:
                 self._prev[s].vec.data = self.store.gf[s].vec
