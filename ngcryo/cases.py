@@ -118,6 +118,10 @@ DAMAGE_INCREMENT = 0.005
 #: d at fine meshes"; benchmarks/RESULTS.md, "Ad-hoc runs of session 8")
 SUBSTEP_SCHEME = "bdf2"
 SAMPLE_HISTORY = True
+#: initial guess of a (T, phi) substep: quadratic extrapolation of the three levels BDF2's
+#: error control keeps (Case I 24^2 to 6 s: (T, phi) Newton iterations 773 -> 711, the same
+#: substeps; benchmarks/RESULTS.md "Ad-hoc runs of session 10")
+PREDICTOR_ORDER = 2
 #: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
 #: 5e-7 (relative) and 8e-6 K (Case I, 24^2, 1 s; benchmarks/RESULTS.md "case1-solver"),
 #: four orders below the time-step error, for 40 % fewer (T, phi) and 26 % fewer
@@ -133,10 +137,15 @@ CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
 #: iterations (Case I 200^2, 6 steps from t = 19.1 s: 56 -> 26, same max d to 1e-12)
 CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50,
                                             first_step_growth=10.0)
-#: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d); a step
-#: where a crack runs unstably (Case IV) is accepted after 50 passes and counted in
-#: summary.json as ``unconverged_steps`` (as in the SENT validation)
-CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True)
+#: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d), or on
+#: the estimated distance to the fixed point (``contraction_estimate``): the passes contract
+#: ~100x each (changes ~1e-1, 1e-3, 2e-6 at 200^2), so the third pass only confirmed the
+#: second (Case I 24^2 to 6 s: passes 472 -> 360, mechanics iterations 1,320 -> 1,128, wall
+#: -7 %, max d -0.4 % from a one-step-shorter step sequence; benchmarks/RESULTS.md "Ad-hoc
+#: runs of session 10"); a step where a crack runs unstably (Case IV) is accepted after 50
+#: passes and counted in summary.json as ``unconverged_steps`` (as in the SENT validation)
+CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True,
+                                  contraction_estimate=True)
 
 
 def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
@@ -157,7 +166,8 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
                  time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT},
                                            substep_tolerance=SUBSTEP_TOLERANCE,
                                            substep_scheme=SUBSTEP_SCHEME,
-                                           sample_history=SAMPLE_HISTORY), **kw)
+                                           sample_history=SAMPLE_HISTORY,
+                                           predictor_order=PREDICTOR_ORDER), **kw)
 
 
 def with_time_resolution(case: Case, substep: float | None = None,
