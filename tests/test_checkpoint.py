@@ -261,6 +261,12 @@ def _instant_case(end_time):
     """Case I with output instants inside the short run (VTK files and profiles mid-run)."""
     case = make_case("case1", mesh_size=N, dt=DT, end_time=end_time)
     case.scene.time_step = TimeStepOptions()  # fixed steps of DT: the step numbers below
+    # the paper's staggered test (on the change): the accepted passes are converged to
+    # ~1e-8, so the comparison at 1e-7 sees restart errors, not the 2e-7 difference (measured)
+    # that a kept vs fresh factorization leaves in a pass accepted by the contraction
+    # estimate (the cases' default; the CLI tests below run it, at CLI_TOL)
+    case.scene.staggered = dataclasses.replace(case.scene.staggered,
+                                               contraction_estimate=False)
     case.instants = (0.0, 0.05, 0.1)
     case.scene.output_times = case.instants
     return case
