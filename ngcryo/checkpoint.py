@@ -110,6 +110,14 @@ def _plain(value):
     return "callable" if callable(value) else type(value).__name__
 
 
+#: (fingerprint section, option, default) of options added after checkpoints existed
+LATER_OPTIONS = (("time_step", "substep_scheme", "backward-euler"),
+                 ("time_step", "sample_history", False),
+                 ("time_step", "samples_per_substep", 1),
+                 ("time_step", "predictor_order", 1),
+                 ("staggered", "contraction_estimate", False))
+
+
 def fingerprint(sim) -> dict:
     """What a checkpoint must share with the scene it is loaded into.
 
@@ -140,12 +148,9 @@ def fingerprint(sim) -> dict:
         "time_step": _plain(s.time_step),
         "substep": _plain(getattr(s, "substep", None)),
     }
-    for key, default in (("substep_scheme", "backward-euler"), ("sample_history", False),
-                         ("samples_per_substep", 1), ("predictor_order", 1)):
-        if fp["time_step"].get(key) == default:  # older checkpoints (without it) stay
-            del fp["time_step"][key]  # readable
-    if fp["staggered"].get("contraction_estimate") is False:  # (older checkpoints: unset)
-        del fp["staggered"]["contraction_estimate"]
+    for section, key, default in LATER_OPTIONS:  # at their defaults, left out: older
+        if fp[section].get(key) == default:  # checkpoints (without them) stay readable
+            del fp[section][key]
     if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
         fp["newton_by_field"] = _plain(dict(s.newton_by_field))
     if "damage" in sim.fields:

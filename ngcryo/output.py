@@ -806,8 +806,9 @@ def summary(sim, wall_time: float | None = None) -> dict:
     ``P22_abs_max``, ``P12_abs_max`` [Pa], ``psi_el_max`` and ``H_max`` [J/m^3] (H over its
     quadrature-point values, exact), present only when the field is active. Cost counters
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
-    block), ``factorizations`` (all blocks; per block in ``block_factorizations``), ``retries``, ``substeps`` (multirate (T, phi) substeps),
-    ``substep_retries`` (failed (T, phi) substeps, cut back and redone), ``unconverged_steps``
+    block), ``factorizations`` (all blocks; per block in ``block_factorizations``),
+    ``retries``, ``substeps`` (multirate (T, phi) substeps), ``substep_retries`` (failed
+    (T, phi) substeps, cut back and redone), ``unconverged_steps``
     (steps accepted at the staggered pass limit), ``step_wall`` [s] (failed attempts
     included) and ``block_wall`` [s] (per block: its solves, the damage history's update
     included; the rest of ``step_wall`` is the step control, bounds checks and the

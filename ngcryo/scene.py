@@ -193,7 +193,7 @@ class TimeStepOptions:
         if not (_integer(self.samples_per_substep) and 1 <= self.samples_per_substep <= 16):
             raise ValueError(f"TimeStepOptions.samples_per_substep = "
                              f"{self.samples_per_substep!r}: must be an int in [1, 16]")
-        if self.predictor_order not in (1, 2) or not _integer(self.predictor_order):
+        if not (_integer(self.predictor_order) and self.predictor_order in (1, 2)):
             raise ValueError(f"TimeStepOptions.predictor_order = {self.predictor_order!r}: "
                              "must be 1 (linear) or 2 (quadratic)")
         if self.samples_per_substep > 1 and not self.sample_history:
