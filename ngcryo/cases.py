@@ -134,9 +134,16 @@ CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
 #: time step, which may raise the residual 10x: the eigenstrain increment first shows in
 #: the pressure equation, and the step that balances it leaves a larger (but Newton-
 #: convergent) force residual; refusing it halved that step and cost 2.2x the mechanics
-#: iterations (Case I 200^2, 6 steps from t = 19.1 s: 56 -> 26, same max d to 1e-12)
+#: iterations (Case I 200^2, 6 steps from t = 19.1 s: 56 -> 26, same max d to 1e-12).
+#: Fresh steps are judged by Deuflhard's natural monotonicity test instead (affine
+#: covariant, ``monotonicity="correction"``): the residual test cut Case IV's fresh steps
+#: to 1/8 for ~10 iterations per step although the full step converges (Case IV L_R/40,
+#: 60 steps: mechanics iterations 1,102 -> 344, factorizations 501 -> 122, max d equal to
+#: 4e-9; Case I 24^2, 80 steps: every iterate the same; benchmarks/RESULTS.md "Ad-hoc
+#: runs of session 11")
 CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50,
-                                            first_step_growth=10.0)
+                                            first_step_growth=10.0,
+                                            monotonicity="correction")
 #: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d), or on
 #: the estimated distance to the fixed point (``contraction_estimate``): the passes contract
 #: ~100x each (changes ~1e-1, 1e-3, 2e-6 at 200^2), so the third pass only confirmed the

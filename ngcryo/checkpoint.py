@@ -115,7 +115,8 @@ LATER_OPTIONS = (("time_step", "substep_scheme", "backward-euler"),
                  ("time_step", "sample_history", False),
                  ("time_step", "samples_per_substep", 1),
                  ("time_step", "predictor_order", 1),
-                 ("staggered", "contraction_estimate", False))
+                 ("staggered", "contraction_estimate", False),
+                 ("newton", "monotonicity", "residual"))  # also in each newton_by_field
 
 
 def fingerprint(sim) -> dict:
@@ -148,11 +149,15 @@ def fingerprint(sim) -> dict:
         "time_step": _plain(s.time_step),
         "substep": _plain(getattr(s, "substep", None)),
     }
-    for section, key, default in LATER_OPTIONS:  # at their defaults, left out: older
-        if fp[section].get(key) == default:  # checkpoints (without them) stay readable
-            del fp[section][key]
     if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
         fp["newton_by_field"] = _plain(dict(s.newton_by_field))
+    for section, key, default in LATER_OPTIONS:  # at their defaults, left out: older
+        options = [fp[section]]  # checkpoints (without them) stay readable
+        if section == "newton":
+            options += list(fp.get("newton_by_field", {}).values())
+        for values in options:
+            if values.get(key) == default:
+                del values[key]
     if "damage" in sim.fields:
         fp["ndof"]["H"] = int(sim.fields["damage"].history.space.ndof)
     return fp

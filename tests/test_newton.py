@@ -8,6 +8,8 @@
 * ``first_step_growth`` takes a time step's first full step although it raises the residual
   (a load step) and reaches the analytical solution in two iterations, where a monotone
   line search stalls.
+* ``monotonicity="correction"`` takes undamped Newton steps on a badly scaled system where
+  the residual test cuts them, with the iterates of plain Newton (affine covariance).
 * Modified Newton (a kept factorization's step taken while it decreases the residual) and the
   (T, phi) substep predictor change the iterates, not the solution: on the same steps the
   fields agree with full Newton from the last substep to the Newton tolerance.
@@ -153,6 +155,63 @@ def test_first_step_growth_takes_the_load_step():
     # monotone: halved first step, then the line search fails (at iteration 6)
     with pytest.raises(ConvergenceError, match="line search failed"):
         _load_step_problem(None)
+
+
+def _scaled_cubic(weight, monotonicity):
+    """Two global unknowns, r1 = weight (u1^3 + u2 - 2), r2 = u1 - u2, from (1.5, -1.3);
+    solution (1, 1). Undamped Newton converges quadratically from there (5 iterations),
+    but its first step raises |r| from 75 to 568 at weight 1e3 (the monotone residual
+    test creeps: 13 iterations); Newton's iterates do not depend on the weight (affine
+    covariance), a residual line search does. Full Newton (a fresh tangent every
+    iteration)."""
+    from ngsolve import NumberSpace
+
+    mesh = MakeStructured2DMesh(quads=True, nx=1, ny=1)
+    V = NumberSpace(mesh) * NumberSpace(mesh)
+    (u1, u2), (v1, v2) = V.TnT()
+    a = BilinearForm(V)
+    a += (weight * (u1 ** 3 + u2 - 2.0) * v1 + (u1 - u2) * v2) * dx
+    gf = GridFunction(V)
+    gf.components[0].vec[0], gf.components[1].vec[0] = 1.5, -1.3
+    opts = NewtonOptions(rtol=1e-12, xtol=1e-12, max_growth=1.0, max_its=40,
+                         reuse_factorization=False, monotonicity=monotonicity)
+    report = newton_solve(a, gf, V.FreeDofs(), [slice(0, 1), slice(1, 2)], [1.0, 1.0],
+                          available_inverse(False), opts, cache={})
+    return [gf.components[k].vec[0] for k in range(2)], report
+
+
+def _undamped_newton_residuals(weight, steps):
+    """|r1|, |r2| along plain Newton for _scaled_cubic, in numpy (the independent truth)."""
+    z = np.array([1.5, -1.3])
+    out = []
+    for _ in range(steps):
+        r = np.array([weight * (z[0] ** 3 + z[1] - 2.0), z[0] - z[1]])
+        out.append(np.abs(r))
+        jac = np.array([[weight * 3.0 * z[0] ** 2, weight], [1.0, -1.0]])
+        z = z - np.linalg.solve(jac, r)
+    return out
+
+
+def test_natural_monotonicity_takes_newton_steps_whatever_the_equation_scaling():
+    """``monotonicity="correction"`` (Deuflhard's test) takes the undamped Newton steps on
+    the badly scaled system: its residuals are plain Newton's (numpy) and those of the
+    unscaled system times the weight (affine covariance), ending at (1, 1); the monotone
+    residual test cuts the first step and needs more iterations."""
+    (u1, u2), natural = _scaled_cubic(1e3, "correction")
+    assert (u1, u2) == pytest.approx((1.0, 1.0), abs=1e-12)
+    truth = _undamped_newton_residuals(1e3, len(natural.residuals))
+    assert natural.residuals[1][0] == pytest.approx(568.0, rel=2e-3)  # the step that rises
+    for got, want in zip(natural.residuals, truth):
+        assert got == pytest.approx(want, rel=1e-8, abs=1e-12)
+    _, unscaled = _scaled_cubic(1.0, "correction")
+    for k in range(3):  # the same iterates (later ones are round-off)
+        assert natural.residuals[k][0] == pytest.approx(1e3 * unscaled.residuals[k][0],
+                                                        rel=1e-8)
+        assert natural.residuals[k][1] == pytest.approx(unscaled.residuals[k][1], rel=1e-8)
+    (v1, v2), monotone = _scaled_cubic(1e3, "residual")
+    assert (v1, v2) == pytest.approx((1.0, 1.0), abs=1e-10)
+    assert monotone.residuals[1][0] < 0.5 * natural.residuals[1][0]  # first step cut
+    assert monotone.iterations > natural.iterations
 
 
 @pytest.mark.parametrize("order", [1, 2])

@@ -207,6 +207,7 @@ NEWTON_RULES = {
     "max_backtracks": _int_at_least(1), "max_growth": _finite_at_least(0.0, strict=True),
     "reuse_factorization": lambda v: isinstance(v, bool), "max_chord_rate": _open01,
     "first_step_growth": lambda v: v is None or _finite_at_least(0.0, strict=True)(v),
+    "monotonicity": lambda v: isinstance(v, str) and v in ("residual", "correction"),
 }
 STAGGERED_RULES = {
     "max_its": _int_at_least(1), "rel_tol": _open01, "abs_tol": _finite_at_least(0.0),
@@ -249,6 +250,8 @@ def test_time_step_options_are_accepted_or_named(name, value):
 @example(name="reuse_factorization", value=np.bool_(True))
 @example(name="first_step_growth", value=0.0)
 @example(name="first_step_growth", value="10")
+@example(name="monotonicity", value="correction")
+@example(name="monotonicity", value=np.array(["residual"]))
 def test_newton_options_are_accepted_or_named(name, value):
     """NewtonOptions: every field accepted with a usable value or refused by name."""
     _options_property(NewtonOptions, NEWTON_RULES, name, value)
@@ -272,6 +275,8 @@ def test_staggered_options_are_accepted_or_named(name, value):
     (NewtonOptions, {"max_chord_rate": 1.0},
      "NewtonOptions.max_chord_rate = 1.0: must be a finite number in (0, 1)"),
     (NewtonOptions, {"max_its": True}, "NewtonOptions.max_its = True: must be an integer >= 1"),
+    (NewtonOptions, {"monotonicity": "energy"},
+     "NewtonOptions.monotonicity = 'energy': must be one of 'residual', 'correction'"),
     (NewtonOptions, {"reuse_factorization": 1},
      "NewtonOptions.reuse_factorization = 1: must be True or False"),
     (StaggeredOptions, {"abs_tol": float("nan")},

@@ -25,6 +25,10 @@ from .options_check import require_bool, require_int, require_number
 __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
 
 
+#: what a fresh Newton step must decrease (NewtonOptions.monotonicity)
+MONOTONICITY_TESTS = ("residual", "correction")
+
+
 @dataclass(frozen=True)
 class NewtonOptions:
     """Controls of :func:`newton_solve` (MOOSE-like names).
@@ -38,6 +42,21 @@ class NewtonOptions:
     ``reuse_factorization``: modified Newton --
     a kept factorization's step is taken while it decreases the residual, and the tangent is
     refactorized after any step that contracted it by less than ``max_chord_rate``.
+
+    ``monotonicity``: what a fresh Newton step must decrease. ``"residual"`` (default): the
+    residual norms, as above. ``"correction"``: the affine-covariant restricted natural
+    monotonicity test of Deuflhard (Newton Methods for Nonlinear Problems, 2004, §3.3,
+    NLEQ-ERR): the simplified correction ``J^-1 F(x + alpha dx)`` (one back-solve with
+    the step's own factorization, reused as the next step's correction when the
+    factorization is kept) must be shorter than ``dx`` by ``1 - alpha/4`` in the symbols'
+    scaled norm. Unlike a residual norm it does not depend on how the equations are
+    scaled against each other, so the full Newton step of a saddle-point (u, p) block is
+    taken where it converges although it raises the force residual (Case IV: the monotone
+    residual test cut it to 1/8 for ~10 iterations per step). ``max_growth`` and
+    ``first_step_growth`` then do not apply to fresh steps. A kept factorization's step
+    is still judged by the residual: its contraction there is the faster test of when to
+    refactorize (the correction norm contracts ~0.2 per chord step where the residual
+    contracts ~0.03, Case I 24^2).
     """
 
     max_its: int = 25
@@ -48,6 +67,7 @@ class NewtonOptions:
     first_step_growth: float | None = None
     reuse_factorization: bool = True
     max_chord_rate: float = 0.25
+    monotonicity: str = "residual"
 
     def __post_init__(self):
         for name in ("max_its", "max_backtracks"):
@@ -58,6 +78,11 @@ class NewtonOptions:
         if self.first_step_growth is not None:
             require_number(self, "first_step_growth", 0.0)
         require_bool(self, "reuse_factorization")
+        if not (isinstance(self.monotonicity, str)
+                and self.monotonicity in MONOTONICITY_TESTS):
+            raise ValueError(f"NewtonOptions.monotonicity = {self.monotonicity!r}: must be "
+                             f"one of {', '.join(map(repr, MONOTONICITY_TESTS))}")
+
 
 
 @dataclass
@@ -87,6 +112,12 @@ def _norms(vec_np, selectors):
         v = vec_np[rg] if mask is None else vec_np[rg] * mask
         out.append(math.sqrt(float(np.dot(v, v))))
     return out
+
+
+def _scaled_norm(vec_np, ranges, scales) -> float:
+    """sqrt(sum_s (|x_s|_2 / scale_s)^2): a dof vector's length in the symbols' units."""
+    return math.sqrt(sum((float(np.dot(vec_np[rg], vec_np[rg])) ** 0.5 / sc) ** 2
+                         for rg, sc in zip(ranges, scales)))
 
 
 def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOptions,
@@ -144,6 +175,10 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     stale = cache.pop("stale", False) if cache is not None else False
     fresh_needed = stale or not (reuse and cache.get("inverse") is not None)
     first_step = reference_norms is None  # the time step's first (see first_step_growth)
+    by_correction = options.monotonicity == "correction"
+    if by_correction:
+        correction = w.CreateVector()  # the simplified correction J^-1 F(trial)
+    kept_correction = False  # correction = inv * r at the current w, with the kept inv
     for it in range(options.max_its):
         rn = r.FV().NumPy()
         norms = _norms(rn, selectors)
@@ -183,10 +218,14 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             r.data += a.mat * du  # linearized residual at w + lift
             w_trial.data = inv * r
             du.FV().NumPy()[:] = lift - w_trial.FV().NumPy()
+        elif kept_correction and not fresh:  # computed by the last step's test
+            du.data = -1.0 * correction
         else:
             du.data = inv * r
             du.data *= -1.0
+        kept_correction = False
         dun = du.FV().NumPy()
+        du_norm = _scaled_norm(dun, ranges, scales) if by_correction else 0.0
         small = fresh and all(float(np.max(np.abs(dun[rg]), initial=0.0)) <= options.xtol * sc
                               for rg, sc in zip(ranges, scales))
         merit = math.sqrt(sum(n * n for n in norms))
@@ -206,7 +245,14 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
-            if load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
+            if by_correction and fresh:  # natural monotonicity (NewtonOptions.monotonicity)
+                theta = 0.0
+                if finite and du_norm > 0.0:
+                    correction.data = inv * r
+                    theta = _scaled_norm(correction.FV().NumPy(), ranges, scales) / du_norm
+                factor = 1.0 - alpha / 4.0
+                decrease = theta <= factor
+            elif load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
                 factor = options.first_step_growth
             elif fresh:
                 # non-monotone test: the full step may raise the residual up to
@@ -216,7 +262,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             else:  # a stale tangent's step is kept if it decreases the residual; it is
                 # refactorized after the step unless it contracted by max_chord_rate (below)
                 factor = 1 - 1e-4
-            decrease = trial_merit <= factor * merit or trial_work <= factor * work
+            if not (by_correction and fresh):
+                decrease = trial_merit <= factor * merit or trial_work <= factor * work
             # the first full step of a solve is the linear response to the step's load
             # increment (like the Dirichlet lifting): taken when finite if a symbol started
             # at round-off (see first_fresh)
@@ -247,6 +294,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         fresh_needed = not reuse or (
             not fresh and trial_merit > options.max_chord_rate * merit
             and trial_work > options.max_chord_rate * work)
+        kept_correction = by_correction and fresh and not fresh_needed
     raise ConvergenceError(
         f"Newton ({name}): no convergence in {options.max_its} iterations; residual norms per "
         f"unknown, first {report.residuals[0]} last {report.residuals[-1]}",
