@@ -32,6 +32,7 @@ from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
 from .geometry import kidney_curve, kidney_mesh, square_annulus_mesh, square_mesh
 from .parameters import representative_cases
 from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions, _finite
+from .simulation import CHANGE_CONTROL_FLOOR
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
 
@@ -118,6 +119,11 @@ DAMAGE_INCREMENT = 0.005
 #: d at fine meshes"; benchmarks/RESULTS.md, "Ad-hoc runs of session 8")
 SUBSTEP_SCHEME = "bdf2"
 SAMPLE_HISTORY = True
+#: the first mechanics/damage step as a fraction of dt: the step control's floor for a step
+#: that overshoots its damage increment (Simulation.steps), where the first step of every
+#: case ended after 6 redone attempts (default sizes, Case III and Case II at the paper's
+#: resolution: 77 and 168 s of the first step)
+FIRST_STEP_FRACTION = CHANGE_CONTROL_FLOOR
 #: initial guess of a (T, phi) substep: quadratic extrapolation of the three levels BDF2's
 #: error control keeps (Case I 24^2 to 6 s: (T, phi) Newton iterations 773 -> 711, the same
 #: substeps; benchmarks/RESULTS.md "Ad-hoc runs of session 10")
@@ -174,7 +180,8 @@ def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
                                            substep_tolerance=SUBSTEP_TOLERANCE,
                                            substep_scheme=SUBSTEP_SCHEME,
                                            sample_history=SAMPLE_HISTORY,
-                                           predictor_order=PREDICTOR_ORDER), **kw)
+                                           predictor_order=PREDICTOR_ORDER,
+                                           first_step_fraction=FIRST_STEP_FRACTION), **kw)
 
 
 def with_time_resolution(case: Case, substep: float | None = None,

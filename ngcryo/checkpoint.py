@@ -115,6 +115,7 @@ LATER_OPTIONS = (("time_step", "substep_scheme", "backward-euler"),
                  ("time_step", "sample_history", False),
                  ("time_step", "samples_per_substep", 1),
                  ("time_step", "predictor_order", 1),
+                 ("time_step", "first_step_fraction", 1.0),
                  ("staggered", "contraction_estimate", False),
                  ("newton", "monotonicity", "residual"))  # also in each newton_by_field
 

@@ -155,6 +155,11 @@ class TimeStepOptions:
         predictor_order: extrapolation of a substep's initial guess (with ``predictor``):
             1, linear from the last two levels (default); 2, quadratic from the last three
             where they are kept (BDF2 substeps with ``substep_tolerance``), else linear.
+        first_step_fraction: the first step's length as a fraction of the scene's ``dt``, in
+            (0, 1]; default 1. With ``target_change`` a step whose change overshoots is
+            redone shorter down to dt / 64, and the initial jump of d makes every case's
+            first step do so 6 times (dt -> dt / 64, each attempt a full solve): starting at
+            1/64 takes the same first step without the six attempts (the cases).
     """
 
     cutback: float = 0.5
@@ -170,6 +175,7 @@ class TimeStepOptions:
     sample_history: bool = False
     samples_per_substep: int = 1
     predictor_order: int = 1
+    first_step_fraction: float = 1.0
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -184,6 +190,9 @@ class TimeStepOptions:
         if self.dt_min is not None and not (_finite(self.dt_min) and self.dt_min > 0):
             raise ValueError(f"TimeStepOptions.dt_min = {self.dt_min!r}: must be None or a "
                              "finite number > 0")
+        if not (_finite(self.first_step_fraction) and 0 < self.first_step_fraction <= 1):
+            raise ValueError(f"TimeStepOptions.first_step_fraction = "
+                             f"{self.first_step_fraction!r}: must be a number in (0, 1]")
         if self.substep_max is not None and not (_finite(self.substep_max)
                                                  and self.substep_max > 0):
             raise ValueError(f"TimeStepOptions.substep_max = {self.substep_max!r}: must be "

@@ -46,6 +46,9 @@ from .store import FieldStore
 __all__ = ["Simulation", "StepInfo"]
 
 THREADED_NDOF = 100_000  #: blocks above this size are assembled and factorized in parallel
+#: the damage step control's floor, as a fraction of the largest step: a step that overshoots
+#: its ``target_change`` is redone shorter down to it, and the control shrinks none below it
+CHANGE_CONTROL_FLOOR = 1.0 / 64.0
 
 
 @dataclass
@@ -173,7 +176,7 @@ class Simulation:
         self.time.Set(0.0)
         self.step_count = 0
         self.history = []
-        self.dt_next = s.dt
+        self.dt_next = s.dt * s.time_step.first_step_fraction
         self.easy_steps = 0
         self.substep_next = s.substep
         self.substep_last = None  # length of the last accepted substep (error control)
@@ -216,8 +219,8 @@ class Simulation:
                     # right after t = 0 its largest (a coarse first step loses 15 % of d in
                     # Case I) -- while a crack that runs at fixed load (unstable growth,
                     # Case IV) is accepted rather than cut forever
-                    if change > 2.0 and step_dt * s.time_step.cutback >= max(dt_min,
-                                                                             dt_max / 64):
+                    floor = dt_max * CHANGE_CONTROL_FLOOR
+                    if change > 2.0 and step_dt * s.time_step.cutback >= max(dt_min, floor):
                         raise ConvergenceError(
                             f"change {change:.3g} x time_step.target_change", "step control")
                     break
@@ -278,7 +281,8 @@ class Simulation:
             if retries:
                 factor = min(factor, 1.0)
             # the damage control does not shrink the step below dt_max / 64 (see steps())
-            self.dt_next = min(max(dt * factor, min(dt, dt_max / 64)), dt_max)
+            self.dt_next = min(max(dt * factor, min(dt, dt_max * CHANGE_CONTROL_FLOOR)),
+                               dt_max)
             return
         if retries:
             self.dt_next = dt

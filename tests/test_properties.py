@@ -199,6 +199,7 @@ TIME_STEP_RULES = {
     "predictor": lambda v: isinstance(v, bool),
     "adapt_substeps": lambda v: isinstance(v, bool),
     "predictor_order": lambda v: _int_at_least(1)(v) and v in (1, 2),
+    "first_step_fraction": lambda v: _finite_at_least(0.0, strict=True)(v) and v <= 1,
     # alone (sample_history False): only 1; more samples need sample_history = True
     "samples_per_substep": lambda v: _int_at_least(1)(v) and v == 1,
 }
@@ -235,6 +236,8 @@ def _options_property(cls, rules, name, value):
 @example(name="grow_after", value=0)
 @example(name="target_change", value=None)
 @example(name="predictor", value=1)
+@example(name="first_step_fraction", value=1.0000001)
+@example(name="first_step_fraction", value=1)
 def test_time_step_options_are_accepted_or_named(name, value):
     """TimeStepOptions: every field accepted with a usable value or refused by name."""
     _options_property(TimeStepOptions, TIME_STEP_RULES, name, value)

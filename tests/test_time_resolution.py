@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 from ngcryo import cli
-from ngcryo.cases import DAMAGE_INCREMENT, THERMAL_SUBSTEP, case1, with_time_resolution
-from ngcryo.simulation import Simulation
+from ngcryo.cases import (DAMAGE_INCREMENT, FIRST_STEP_FRACTION, THERMAL_SUBSTEP, case1,
+                          with_time_resolution)
+from ngcryo.simulation import CHANGE_CONTROL_FLOOR, Simulation
 
 
 def _final_fields(substep=None, damage_increment=None, n=8, end=0.1, dt=None):
@@ -71,6 +72,28 @@ def test_damage_increment_bounds_the_change_of_d_per_step():
     default = Simulation(case1(n=4, end_time=0.06, dt=0.03).scene)
     default.run()
     assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
+
+
+def test_first_step_fraction_takes_the_first_step_of_the_redo_ladder():
+    """The cases start at dt / 64 (``FIRST_STEP_FRACTION``): the first step the step control
+    reaches from dt by six redone attempts (the initial jump of d overshoots its increment
+    at every longer step), now taken at once: the same length, and d, u, T equal to
+    round-off (measured: bit for bit)."""
+    assert FIRST_STEP_FRACTION == CHANGE_CONTROL_FLOOR == 1 / 64
+    runs = {}
+    for fraction in (1.0, FIRST_STEP_FRACTION):
+        case = case1(n=6, end_time=0.25)
+        scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+            case.scene.time_step, first_step_fraction=fraction))
+        sim = Simulation(scene)
+        info = next(sim.steps())
+        runs[fraction] = (info, {s: sim.store.gf[s].vec.FV().NumPy().copy()
+                                 for s in ("d", "u", "T")})
+    (ladder, f_ladder), (direct, f_direct) = runs[1.0], runs[FIRST_STEP_FRACTION]
+    assert ladder.retries == 6 and direct.retries == 0
+    assert ladder.dt == direct.dt == 0.25 / 64
+    for s, ref in f_ladder.items():
+        assert np.max(np.abs(f_direct[s] - ref)) <= 1e-12 * np.max(np.abs(ref)), s
 
 
 @pytest.mark.parametrize("kwargs, pattern", [
