@@ -44,7 +44,8 @@ def fixed_steps(scene, substep, rtol, predictor=True, reference=False):
     return dataclasses.replace(
         scene, substep=substep, newton=newton, newton_by_field=by_field,
         time_step=dataclasses.replace(scene.time_step, target_change={}, predictor=predictor,
-                                      adapt_substeps=False, substep_tolerance={}))
+                                      adapt_substeps=False, substep_tolerance={},
+                                      first_step_fraction=1.0))
 
 
 def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,

@@ -159,7 +159,9 @@ class TimeStepOptions:
             (0, 1]; default 1. With ``target_change`` a step whose change overshoots is
             redone shorter down to dt / 64, and the initial jump of d makes every case's
             first step do so 6 times (dt -> dt / 64, each attempt a full solve): starting at
-            1/64 takes the same first step without the six attempts (the cases).
+            1/64 takes the same first step without the six attempts (the cases). Without
+            ``target_change`` a short first step regrows by ``growth`` after every
+            ``grow_after`` easy steps: fixed-step variants of the cases reset it to 1.
     """
 
     cutback: float = 0.5

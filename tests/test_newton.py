@@ -101,7 +101,7 @@ def _case1_lines(predictor: bool, full_newton: bool = False):
                                        for k, v in scene.newton_by_field.items()})
     scene = dataclasses.replace(scene, substep=0.01, **newton, time_step=dataclasses.replace(
         scene.time_step, target_change={}, adapt_substeps=False, predictor=predictor,
-        substep_tolerance={}))
+        substep_tolerance={}, first_step_fraction=1.0))
     sim = Simulation(scene)
     its = substeps = 0
     for info in sim.steps():

@@ -48,12 +48,14 @@ class NewtonOptions:
     monotonicity test of Deuflhard (Newton Methods for Nonlinear Problems, 2004, §3.3,
     NLEQ-ERR): the simplified correction ``J^-1 F(x + alpha dx)`` (one back-solve with
     the step's own factorization, reused as the next step's correction when the
-    factorization is kept) must be shorter than ``dx`` by ``1 - alpha/4`` in the symbols'
-    scaled norm. Unlike a residual norm it does not depend on how the equations are
-    scaled against each other, so the full Newton step of a saddle-point (u, p) block is
-    taken where it converges although it raises the force residual (Case IV: the monotone
-    residual test cut it to 1/8 for ~10 iterations per step). ``max_growth`` and
-    ``first_step_growth`` then do not apply to fresh steps. A kept factorization's step
+    factorization is kept) shorter than ``dx`` by ``1 - alpha/4`` in the symbols' scaled
+    norm -- or the residual test passes. Unlike a residual norm it does not depend on how
+    the equations are scaled against each other, so the full Newton step of a
+    saddle-point (u, p) block is taken where it converges although it raises the force
+    residual (Case IV: the monotone residual test cut it to 1/8 for ~10 iterations per
+    step); the residual test stays as the alternative because the natural test alone
+    stalled where it did not (a locking displacement formulation at K = 1e4 mu,
+    tests/test_stability.py). A kept factorization's step
     is still judged by the residual: its contraction there is the faster test of when to
     refactorize (the correction norm contracts ~0.2 per chord step where the residual
     contracts ~0.03, Case I 24^2).
@@ -223,7 +225,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         else:
             du.data = inv * r
             du.data *= -1.0
-        kept_correction = False
+        kept_correction = have_correction = False
         dun = du.FV().NumPy()
         du_norm = _scaled_norm(dun, ranges, scales) if by_correction else 0.0
         small = fresh and all(float(np.max(np.abs(dun[rg]), initial=0.0)) <= options.xtol * sc
@@ -245,14 +247,13 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
-            if by_correction and fresh:  # natural monotonicity (NewtonOptions.monotonicity)
-                theta = 0.0
-                if finite and du_norm > 0.0:
-                    correction.data = inv * r
-                    theta = _scaled_norm(correction.FV().NumPy(), ranges, scales) / du_norm
-                factor = 1.0 - alpha / 4.0
-                decrease = theta <= factor
-            elif load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
+            natural = have_correction = False  # (NewtonOptions.monotonicity)
+            if by_correction and fresh and finite and du_norm > 0.0:
+                correction.data = inv * r
+                have_correction = True
+                theta = _scaled_norm(correction.FV().NumPy(), ranges, scales) / du_norm
+                natural = theta <= 1.0 - alpha / 4.0
+            if load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
                 factor = options.first_step_growth
             elif fresh:
                 # non-monotone test: the full step may raise the residual up to
@@ -262,8 +263,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             else:  # a stale tangent's step is kept if it decreases the residual; it is
                 # refactorized after the step unless it contracted by max_chord_rate (below)
                 factor = 1 - 1e-4
-            if not (by_correction and fresh):
-                decrease = trial_merit <= factor * merit or trial_work <= factor * work
+            decrease = natural or trial_merit <= factor * merit or trial_work <= factor * work
             # the first full step of a solve is the linear response to the step's load
             # increment (like the Dirichlet lifting): taken when finite if a symbol started
             # at round-off (see first_fresh)
@@ -294,7 +294,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         fresh_needed = not reuse or (
             not fresh and trial_merit > options.max_chord_rate * merit
             and trial_work > options.max_chord_rate * work)
-        kept_correction = by_correction and fresh and not fresh_needed
+        kept_correction = have_correction and not fresh_needed
     raise ConvergenceError(
         f"Newton ({name}): no convergence in {options.max_its} iterations; residual norms per "
         f"unknown, first {report.residuals[0]} last {report.residuals[-1]}",
