@@ -350,12 +350,17 @@ def test_scalar_fields_with_damage_include_projected_history():
 
 
 def test_summary_cost_per_block_adds_up():
-    """A multirate Case I run (8^2, 0.3 s, with retries of its first step): the per-block
-    factorizations add up to the total, every block has its wall time, and the blocks'
-    walls (all attempts) stay within the steps' walls (all attempts)."""
+    """A multirate Case I run (8^2, 0.3 s, with retries of its first step: started at the
+    full dt, not the cases' dt/64): the per-block factorizations add up to the total, every
+    block has its wall time, and the blocks' walls (all attempts) stay within the steps'
+    walls (all attempts)."""
+    import dataclasses
+
     from ngcryo.cases import case1
 
-    sim = Simulation(case1(n=8, end_time=0.3).scene)
+    scene = case1(n=8, end_time=0.3).scene
+    sim = Simulation(dataclasses.replace(scene, time_step=dataclasses.replace(
+        scene.time_step, first_step_fraction=1.0)))
     sim.run()
     s = output.summary(sim)
     blocks = {b.name for b in sim.blocks}
