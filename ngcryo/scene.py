@@ -157,9 +157,9 @@ class TimeStepOptions:
             where they are kept (BDF2 substeps with ``substep_tolerance``), else linear.
         first_step_fraction: the first step's length as a fraction of the scene's ``dt``, in
             (0, 1]; default 1. With ``target_change`` a step whose change overshoots is
-            redone shorter down to dt / 64, and the initial jump of d makes every case's
-            first step do so 6 times (dt -> dt / 64, each attempt a full solve): starting at
-            1/64 takes the same first step without the six attempts (the cases). Without
+            redone shorter down to dt / 64, and the initial jump of d made the cases' first
+            step do so up to 6 times (dt -> dt / 64, each attempt a full solve): starting at
+            1/64 takes that first step without the attempts (the cases). Without
             ``target_change`` a short first step regrows by ``growth`` after every
             ``grow_after`` easy steps: fixed-step variants of the cases reset it to 1.
     """
