@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceError
-from .options_check import require_bool, require_int, require_number
+from .options_check import require_bool, require_choice, require_int, require_number
 
 __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
 
@@ -80,11 +80,7 @@ class NewtonOptions:
         if self.first_step_growth is not None:
             require_number(self, "first_step_growth", 0.0)
         require_bool(self, "reuse_factorization")
-        if not (isinstance(self.monotonicity, str)
-                and self.monotonicity in MONOTONICITY_TESTS):
-            raise ValueError(f"NewtonOptions.monotonicity = {self.monotonicity!r}: must be "
-                             f"one of {', '.join(map(repr, MONOTONICITY_TESTS))}")
-
+        require_choice(self, "monotonicity", MONOTONICITY_TESTS)
 
 
 @dataclass

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..parameters import finite_real
 
-__all__ = ["require_bool", "require_int", "require_number"]
+__all__ = ["require_bool", "require_choice", "require_int", "require_number"]
 
 
 def _label(owner, name: str, value) -> str:
@@ -41,3 +41,11 @@ def require_bool(owner, name: str) -> None:
     value = getattr(owner, name)
     if not isinstance(value, bool):
         raise ValueError(f"{_label(owner, name, value)}: must be True or False")
+
+
+def require_choice(owner, name: str, choices) -> None:
+    """``owner.name`` is one of the strings ``choices``."""
+    value = getattr(owner, name)
+    if not (isinstance(value, str) and value in choices):
+        raise ValueError(f"{_label(owner, name, value)}: must be one of "
+                         f"{', '.join(map(repr, choices))}")
