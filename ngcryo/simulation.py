@@ -196,6 +196,7 @@ class Simulation:
         s = self.scene
         dt_max = s.dt
         dt_min = s.time_step.dt_min or dt_max / 1024.0
+        floor = dt_max * CHANGE_CONTROL_FLOOR  # the shortest step the change control redoes
         targets = sorted(set(float(t) for t in s.output_times if t > 0) | {s.end_time})
         while self.t < s.end_time * (1 - 1e-12):
             next_target = next(t for t in targets if t > self.t * (1 + 1e-12) + 1e-300)
@@ -219,7 +220,6 @@ class Simulation:
                     # right after t = 0 its largest (a coarse first step loses 15 % of d in
                     # Case I) -- while a crack that runs at fixed load (unstable growth,
                     # Case IV) is accepted rather than cut forever
-                    floor = dt_max * CHANGE_CONTROL_FLOOR
                     if change > 2.0 and step_dt * s.time_step.cutback >= max(dt_min, floor):
                         raise ConvergenceError(
                             f"change {change:.3g} x time_step.target_change", "step control")
