@@ -296,7 +296,8 @@ def test_stability_row(row, tmp_path, record_property):
     for key in ("outcome", "steps", "retries", "substeps", "substep_failures",
                 "substep_retries", "unconverged_steps", "wall", "d_max", "J_min",
                 "bounds_excursion"):
-        record_property(key, rec[key])
+        value = rec[key]  # plain Python: xdist serializes the report, not numpy scalars
+        record_property(key, value.item() if isinstance(value, np.generic) else value)
     print(_stats_line(rec))
     if rec["outcome"] == "stopped":
         check_stopped(rec)
