@@ -622,6 +622,7 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
         cb.set_label(_label(name))
         ax.set_title(LABELS.get(name, name))
         ax.set_aspect("equal")
+        ax.locator_params(axis="x", nbins=4)  # wide samples: "-0.0050" labels overlapped
         ax.set_xlabel("$X_1/L_R$" if length_ref else "$X_1$ [m]")
         ax.set_ylabel("$X_2/L_R$" if length_ref else "$X_2$ [m]")
     for ax in axes[len(names):]:
