@@ -10,6 +10,9 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
                                      ``TimeStepOptions.substep_tolerance`` is set
     ``substep_carry2/<sym>``         the state before that one (BDF2 substeps with a
                                      tolerance: their error estimate)
+    ``step_carry/<sym>``             u and p at the start of the last step (the step
+                                     predictor's older level), if
+                                     ``TimeStepOptions.step_predictor``
     ``mesh/points``                  mesh vertex coordinates (fingerprint check)
     ``extra/<name>``                 arrays of the caller (recorders of ``ngcryo run``)
 ``checkpoint.json``, the metadata and the commit record (UTF-8 JSON as Python's ``json``
@@ -18,8 +21,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``format`` = ``"ngcryo-checkpoint"``, ``version`` = :data:`FORMAT_VERSION`,
     ``arrays`` (the npz file name) and ``arrays_sha256``, ``t``, ``step_count``,
     ``dt`` (last step), ``controller`` (the attributes :data:`CONTROLLER_ATTRIBUTES`:
-    ``dt_next``, ``easy_steps``, and ``substep_next``, ``substep_last``, ``substep_last2``
-    of multirate runs),
+    ``dt_next``, ``easy_steps``, ``step_last`` (the step predictor's), and ``substep_next``,
+    ``substep_last``, ``substep_last2`` of multirate runs),
     ``blocks`` (name,
     ``reference_norms``, whether lazy inputs are stored), ``damage`` (``last_projection``),
     ``history`` (one entry per accepted step: the counters of ``StepInfo``/``StepReport``),
@@ -77,9 +80,11 @@ METADATA = "checkpoint.json"
 #: attributes of the Simulation's step controller saved and restored verbatim
 #: (those a Simulation does not have are skipped; ``substep_next`` belongs to multirate runs)
 CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next", "substep_last",
-                         "substep_last2")
-#: the Simulation's carried substep levels (attribute -> npz prefix), see Simulation._substeps
-SUBSTEP_CARRIES = {"_substep_carry": "substep_carry/", "_substep_carry2": "substep_carry2/"}
+                         "substep_last2", "step_last")
+#: the Simulation's carried levels (attribute -> npz prefix): of the substeps (see
+#: Simulation._substeps) and of the step predictor (Simulation._predict_step)
+CARRIES = {"_substep_carry": "substep_carry/", "_substep_carry2": "substep_carry2/",
+           "_step_carry": "step_carry/"}
 
 
 @dataclasses.dataclass
@@ -116,6 +121,7 @@ LATER_OPTIONS = (("time_step", "substep_scheme", "backward-euler"),
                  ("time_step", "samples_per_substep", 1),
                  ("time_step", "predictor_order", 1),
                  ("time_step", "first_step_fraction", 1.0),
+                 ("time_step", "step_predictor", True),
                  ("staggered", "contraction_estimate", False),
                  ("newton", "monotonicity", "residual"))  # also in each newton_by_field
 
@@ -248,7 +254,7 @@ def _state(sim) -> tuple[dict, dict]:
         blocks.append({"name": block.name,
                        "reference_norms": None if ref is None else [float(v) for v in ref],
                        "inputs": None if inputs is None else sorted(inputs)})
-    for attribute, prefix in SUBSTEP_CARRIES.items():
+    for attribute, prefix in CARRIES.items():
         for sym, vec in (getattr(sim, attribute, None) or {}).items():
             arrays[prefix + sym] = vec.FV().NumPy().copy()
     arrays["mesh/points"] = _mesh_points(sim)
@@ -404,7 +410,7 @@ def load(sim, folder) -> Checkpoint:
     sim.dt.Set(float(meta["dt"]))
     for name, value in meta["controller"].items():
         setattr(sim, name, value)
-    for attribute, prefix in SUBSTEP_CARRIES.items():
+    for attribute, prefix in CARRIES.items():
         carry = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
         setattr(sim, attribute, {sym: _vector_of(sim.store.gf_old[sym].vec, values)
                                  for sym, values in carry.items()} or None)

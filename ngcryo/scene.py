@@ -162,6 +162,14 @@ class TimeStepOptions:
             1/64 takes that first step without the attempts (the cases). Without
             ``target_change`` a short first step regrows by ``growth`` after every
             ``grow_after`` easy steps: fixed-step variants of the cases reset it to 1.
+        step_predictor: start the mechanics Newton iteration of a step (its first staggered
+            pass) from the linear extrapolation of (u, p) over the last two accepted steps,
+            ``w_n + (dt / dt_prev)(w_n - w_{n-1})``, instead of ``w_n`` (default True). The
+            step's load increment is then mostly in the initial guess: Case IV at maxh
+            L_R/40, 30 steps: mechanics iterations 164 -> 138, factorizations 31 -> 13,
+            max d equal to 1e-9 (benchmarks/RESULTS.md, "Ad-hoc runs of session 14"). The
+            converged step is the same to the Newton tolerance. Not applied to a
+            substepped first block (its substeps have ``predictor``) nor to d.
     """
 
     cutback: float = 0.5
@@ -178,6 +186,7 @@ class TimeStepOptions:
     samples_per_substep: int = 1
     predictor_order: int = 1
     first_step_fraction: float = 1.0
+    step_predictor: bool = True
 
     def __post_init__(self):
         if not (_real(self.cutback) and 0 < self.cutback < 1):
@@ -199,7 +208,7 @@ class TimeStepOptions:
                                                  and self.substep_max > 0):
             raise ValueError(f"TimeStepOptions.substep_max = {self.substep_max!r}: must be "
                              "None or a finite number > 0")
-        for name in ("predictor", "adapt_substeps", "sample_history"):
+        for name in ("predictor", "adapt_substeps", "sample_history", "step_predictor"):
             require_bool(self, name)
         if not (_integer(self.samples_per_substep) and 1 <= self.samples_per_substep <= 16):
             raise ValueError(f"TimeStepOptions.samples_per_substep = "

@@ -49,6 +49,9 @@ THREADED_NDOF = 100_000  #: blocks above this size are assembled and factorized 
 #: the damage step control's floor, as a fraction of the largest step: a step that overshoots
 #: its ``target_change`` is redone shorter down to it, and the control shrinks none below it
 CHANGE_CONTROL_FLOOR = 1.0 / 64.0
+#: symbols extrapolated across steps by ``TimeStepOptions.step_predictor`` (not d: it is
+#: driven by its history and bounded)
+STEP_PREDICTED = ("u", "p")
 
 
 @dataclass
@@ -112,6 +115,11 @@ class Simulation:
         self.substep_last2 = None  # the substep before it (BDF2's error estimate)
         self._substep_carry2 = None  # the state before that one
         self._substep_before2 = None  # the level before _substep_before within a step
+        # time_step.step_predictor: the mechanics symbols of the quasi-static blocks, their
+        # state at the start of the last accepted step and its length (checkpointed)
+        self._step_predicted = self._attach_step_predictor()
+        self._step_carry = None
+        self.step_last = None
         self._initialised = False
 
     # -- construction --------------------------------------------------------------------
@@ -151,6 +159,20 @@ class Simulation:
             dofs += [comp_dofs[c] for c in pin.components]
         return {"u": dofs}
 
+    def _attach_step_predictor(self) -> tuple:
+        """Give the quasi-static blocks that solve mechanics the step predictor
+        (``time_step.step_predictor``); returns the predicted symbols."""
+        if not self.scene.time_step.step_predictor:
+            return ()
+        substepped = self.blocks[0] if self.scene.substep is not None else None
+        predicted = []
+        for block in self.blocks:
+            symbols = [sym for sym in block.symbols if sym in STEP_PREDICTED]
+            if symbols and block is not substepped:
+                block.predictor = lambda symbols=tuple(symbols): self._predict_step(symbols)
+                predicted += symbols
+        return tuple(predicted)
+
     # -- lifecycle -----------------------------------------------------------------------
     def initialise(self) -> None:
         """Set initial conditions (defaults T = T_m, phi = 1, d = 0) and t = 0."""
@@ -183,6 +205,8 @@ class Simulation:
         self._substep_carry = None  # the state before it, {symbol: vector}
         self.substep_last2 = None  # the substep before it (BDF2's error estimate)
         self._substep_carry2 = None
+        self._step_carry = None
+        self.step_last = None
         self._initialised = True
 
     def steps(self):
@@ -240,6 +264,10 @@ class Simulation:
             report.block_wall = {b.name: b.wall - block_wall0[b.name] for b in self.blocks}
             if self._substep_pending is not None:  # the substep history of error control
                 self._commit_substep_history()
+            if self._step_predicted:  # this step's start, the predictor's older level
+                self._step_carry = self._carry(self._step_carry, self.store.gf_old,
+                                               self._step_predicted)
+                self.step_last = step_dt
             self.store.accept()
             if "damage" in self.fields:
                 self.fields["damage"].accept_history()
@@ -555,13 +583,28 @@ class Simulation:
             self._substep_carry2 = self._carry(self._substep_carry2, self._substep_before2)
         self._substep_pending = None
 
-    def _carry(self, carry: dict | None, source: dict) -> dict:
-        """``carry`` (allocated on first use) set to a copy of the vectors of ``source``."""
+    def _carry(self, carry: dict | None, source: dict, symbols=None) -> dict:
+        """``carry`` (allocated on first use) set to a copy of the vectors of ``source``
+        (vectors or GridFunctions) of ``symbols``, by default the first block's."""
+        vectors = {sym: getattr(v, "vec", v) for sym, v in source.items()}
         if carry is None:
-            carry = {sym: source[sym].CreateVector() for sym in self.blocks[0].symbols}
+            carry = {sym: vectors[sym].CreateVector()
+                     for sym in (symbols or self.blocks[0].symbols)}
         for sym, vec in carry.items():
-            vec.data = source[sym]
+            vec.data = vectors[sym]
         return carry
+
+    def _predict_step(self, symbols) -> None:
+        """Initial guess of a quasi-static block's first pass (``time_step.step_predictor``):
+        ``w = w_n + (dt / dt_prev)(w_n - w_{n-1})`` for ``symbols`` from the last two
+        accepted levels; nothing before two levels exist."""
+        if self._step_carry is None or not self.step_last:
+            return
+        ratio = self.dt.Get() / self.step_last
+        for sym in symbols:
+            now = self.store.gf_old[sym].vec.FV().NumPy()
+            before = self._step_carry[sym].FV().NumPy()
+            self.store.gf[sym].vec.FV().NumPy()[:] = now + ratio * (now - before)
 
     def _predict(self, symbols, h: float, h_prev: float, h_prev2: float | None) -> None:
         """Initial guess of a substep of length ``h``: the extrapolation of the last levels,

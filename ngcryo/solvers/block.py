@@ -118,6 +118,9 @@ class Block:
         # block's last solve that does not require solving it again
         self.lazy = dict(lazy or {})
         self._inputs_at_solve = None
+        # initial guess of a step's first pass, set by the caller: predictor() writes it
+        # to the store, only when the block is really solved (not skipped as lazy)
+        self.predictor = None
 
     def _component(self, symbol_index: int):
         return self.gf.components[symbol_index] if len(self.symbols) > 1 else self.gf
@@ -199,6 +202,8 @@ class Block:
         if not any(needed):
             self.last_report = NewtonReport()
             return self.last_report
+        if first_pass and self.predictor is not None:
+            self.predictor()
         self.load()
         scales = [self.store.owner[s].scale(s, self.ctx) for s in self.symbols]
         report = newton_solve(self.a, self.gf, self.freedofs, self.ranges, scales,
