@@ -1,7 +1,8 @@
 """Work-precision benchmarks: error against an independent truth versus wall time.
 
     python -m benchmarks run stefan|case1 [--quick] [--repeats 3] [--out benchmarks/results]
-    python -m benchmarks run sent|case4 [--quick] [--repeats 3]   (benchmarks/validations.py)
+    python -m benchmarks run sent|case4|case4-full [--quick] [--repeats 3]
+                                                        (benchmarks/validations.py)
     python -m benchmarks run case1-solver|case1-substep|case1-substep-full|case1-substep-front
                           [--quick] [--repeats 3]
     python -m benchmarks run case1-scaling [--sizes 50,100,200] [--end-time 0.3] [--repeats 3]
@@ -9,7 +10,7 @@
     python -m benchmarks run case4-memory [--maxh-divisor 585] [--phase step|factorize|mesh]
                                           [--timeout 1200] [--no-fallback]
     python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
-    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3]
+    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3] [--last K]
     python -m benchmarks.time_convergence fixed|adaptive N END ...   (one Case I run, JSON)
     python -m benchmarks.merge_point [--substep H] [--dt DT] ...   (one Case II run, JSON)
     python -m benchmarks.scheme_cost REPEATS N END   (backward Euler vs BDF2 + sampling, medians)
@@ -128,6 +129,8 @@ BENCHMARKS = {
     "sent": (validations.sent_configs, validations.sent_run, validations.SENT_DESCRIPTION),
     "case4": (validations.case4_configs, validations.case4_run,
               validations.CASE4_DESCRIPTION),
+    "case4-full": (validations.case4_full_configs, validations.case4_full_run,
+                   validations.CASE4_FULL_DESCRIPTION),
 }
 
 
@@ -162,7 +165,7 @@ def _case1_window(args, out: Path, cmd: str) -> int:
     if not args.checkpoint:
         print("benchmarks: error: case1-window needs --checkpoint DIR", file=sys.stderr)
         return 2
-    run_window(args.checkpoint, args.steps, args.repeats, cmd)
+    run_window(args.checkpoint, args.steps, args.repeats, cmd, args.last)
     return 0
 
 
@@ -270,6 +273,8 @@ def main(argv=None) -> int:
     g.add_argument("--checkpoint", default="",
                    help="case1-window: a Case I run's checkpoint folder")
     g.add_argument("--steps", type=int, default=6, help="case1-window: steps timed")
+    g.add_argument("--last", type=int, default=0,
+                   help="case1-window: only the last K configurations (0: all)")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)

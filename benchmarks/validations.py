@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 MM = 1e-3
 SENT_L = 0.015 * MM  #: AT2 length scale of the SENT runs [m]
 
@@ -89,3 +92,45 @@ CASE4_DESCRIPTION = (
     "d_ref| on the line X2 = 0 (201 points); --quick: t = 0.2 s, else t = 0.61 s "
     "(tau = 0.00356). Same step control on every mesh, but its adaptive steps differ "
     "between meshes (steps column), so the error is the mesh error plus some step error")
+
+
+#: the reference of ``case4-full``: the summary of ``ngcryo run case4 --mesh-size 1.71e-5``
+#: (313,584 triangles, the paper's size; session 13, code at 575d51f, docs/cases.md)
+CASE4_PAPER_SUMMARY = (Path(__file__).resolve().parents[1] / "docs" / "figures" / "cases"
+                       / "case4_paper_summary.json")
+CASE4_FULL_DESCRIPTION = (
+    "Case IV (kidney, paper 5.4) over the whole run (tau = 0.00712, 1.22 s) with the case's "
+    "defaults: max d over the sample against the run at the paper's mesh size (313,584 "
+    "triangles, max d 0.50911, docs/figures/cases/case4_paper_summary.json, session 13 "
+    "without the step predictor); its steps come from the same damage-increment control, "
+    "so the error is the mesh error plus the step-sequence error; --quick: maxh = L_R/20, "
+    "L_R/40, L_R/80, else also L_R/160")
+
+
+def case4_full_configs(quick: bool):
+    """(label, kwargs): maxh = L_R / divisor, whole run."""
+    return [(f"maxh=L_R/{n}", dict(divisor=n))
+            for n in ((20, 40, 80) if quick else (20, 40, 80, 160))]
+
+
+def case4_full_run(divisor):
+    """Max d at the end vs the paper-mesh run; solver counts of the run."""
+    from ngcryo import Simulation
+    from ngcryo.cases import L_R, case4
+
+    ref = json.loads(CASE4_PAPER_SUMMARY.read_text())
+    case = case4(maxh=L_R / divisor)
+    sim = Simulation(case.scene)
+    sim.run()
+    d_max = float(sim.store.gf["d"].vec.FV().NumPy().max())
+    its = {}
+    for info in sim.history:
+        for name, v in info.report.newton_iterations.items():
+            its[name] = its.get(name, 0) + v
+    return {"error": abs(d_max / ref["d_max"] - 1.0), "steps": sim.step_count,
+            "retries": sum(info.retries for info in sim.history),
+            "mech_its": its.get("mechanics", 0),
+            "mech_facts": sum(info.report.block_factorizations.get("mechanics", 0)
+                              for info in sim.history),
+            "d_max": d_max, "d_max_reference": ref["d_max"], "triangles": case.scene.mesh.ne,
+            "triangles_reference": ref["elements"]}

@@ -1,6 +1,6 @@
 """A window of a running Case I: the same steps from a checkpoint, per solver configuration.
 
-    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3]
+    python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3] [--last K]
 
 Loads a Case I checkpoint (``DIR``: a run's ``checkpoint/`` folder; its mesh size is read
 from it), then times ``--steps`` steps of ``Simulation.steps()`` (building, loading and the
@@ -23,17 +23,20 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-#: label -> (pardiso flags on, symmetric blocks on pardiso, mechanics first_step_growth on)
+#: label -> (pardiso flags on, symmetric blocks on pardiso, mechanics first_step_growth on,
+#: mechanics step predictor on)
 CONFIGS = {
     "session 4 solver (wrapper's pardiso defaults, sparsecholesky, monotone first step)":
-        (False, False, False),
-    "+ pardiso METIS, no refinement": (True, False, False),
-    "+ symmetric blocks on pardiso": (True, True, False),
-    "+ mechanics first_step_growth = 10 (current)": (True, True, True),
+        (False, False, False, False),
+    "+ pardiso METIS, no refinement": (True, False, False, False),
+    "+ symmetric blocks on pardiso": (True, True, False, False),
+    "+ mechanics first_step_growth = 10": (True, True, True, False),
+    "+ mechanics step predictor (current)": (True, True, True, True),
 }
 
 
-def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bool) -> dict:
+def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bool,
+           predictor: bool) -> dict:
     import numpy as np
 
     from ngcryo import Simulation, checkpoint
@@ -51,8 +54,11 @@ def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bo
             block.inverse = "sparsecholesky"
         if not first_step:
             block.options = dataclasses.replace(block.options, first_step_growth=None)
+        if not predictor:
+            block.predictor = None
     it = sim.steps()
-    next(it)  # warm-up: the first factorizations after loading
+    next(it)  # warm-up: the first factorizations after loading (and the predictor's level,
+    # which a checkpoint of an older run does not hold)
     t0 = time.perf_counter()
     its, factorizations, substeps = {}, 0, 0
     for k, info in enumerate(it):
@@ -67,15 +73,17 @@ def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bo
             "d_max": float(np.max(sim.store.gf["d"].vec.FV().NumPy()))}
 
 
-def run_window(folder: str, steps: int, repeats: int, cmd: str) -> list[dict]:
+def run_window(folder: str, steps: int, repeats: int, cmd: str, last: int = 0) -> list[dict]:
+    """Time the configurations (the last ``last`` of ``CONFIGS``, all if 0); append the
+    table to RESULTS.md ("vs first": the ratio to the first configuration run)."""
     from .scaling import _append, _machine
 
     rows = []
-    for label, (flags, symmetric, first_step) in CONFIGS.items():
+    for label, switches in list(CONFIGS.items())[-last if last else 0:]:
         results = []
         for _ in range(repeats):
             p = subprocess.run([sys.executable, "-m", "benchmarks.window", folder, str(steps),
-                                str(int(flags)), str(int(symmetric)), str(int(first_step))],
+                                *(str(int(on)) for on in switches)],
                                cwd=HERE.parent, capture_output=True, text=True)
             if p.returncode != 0:
                 raise RuntimeError(f"case1-window worker failed:\n{p.stderr[-4000:]}")
@@ -105,6 +113,5 @@ def run_window(folder: str, steps: int, repeats: int, cmd: str) -> list[dict]:
 
 
 if __name__ == "__main__":
-    folder, steps, flags, symmetric, first_step = sys.argv[1:6]
-    print(json.dumps(worker(folder, int(steps), bool(int(flags)), bool(int(symmetric)),
-                            bool(int(first_step)))))
+    folder, steps, *switches = sys.argv[1:7]
+    print(json.dumps(worker(folder, int(steps), *(bool(int(on)) for on in switches))))
