@@ -5,7 +5,7 @@
 Loads a Case I checkpoint (``DIR``: a run's ``checkpoint/`` folder; its mesh size is read
 from it), then times ``--steps`` steps of ``Simulation.steps()`` (building, loading and the
 first factorizations excluded: one warm-up step is taken first) in a fresh subprocess per
-run, for each configuration below. A configuration switches parts of the solver off again
+run, for each configuration below (the repeats interleaved). A configuration switches parts of the solver off again
 in the worker only (nothing in the package changes), so the table shows what each part
 buys on the same steps; the iteration counts and max d show that the answer is the same.
 """
@@ -78,20 +78,23 @@ def run_window(folder: str, steps: int, repeats: int, cmd: str, last: int = 0) -
     table to RESULTS.md ("vs first": the ratio to the first configuration run)."""
     from .scaling import _append, _machine
 
-    rows = []
-    for label, switches in list(CONFIGS.items())[-last if last else 0:]:
-        results = []
-        for _ in range(repeats):
+    configs = list(CONFIGS.items())[-last if last else 0:]
+    results = {label: [] for label, _ in configs}
+    for _ in range(repeats):  # interleaved: a drift of the machine's speed hits all alike
+        for label, switches in configs:
             p = subprocess.run([sys.executable, "-m", "benchmarks.window", folder, str(steps),
                                 *(str(int(on)) for on in switches)],
                                cwd=HERE.parent, capture_output=True, text=True)
             if p.returncode != 0:
                 raise RuntimeError(f"case1-window worker failed:\n{p.stderr[-4000:]}")
-            results.append(json.loads(p.stdout.strip().splitlines()[-1]))
-        walls = [r["wall_s"] for r in results]
-        rows.append({"config": label, **results[-1], "wall_median_s": statistics.median(walls),
+            results[label].append(json.loads(p.stdout.strip().splitlines()[-1]))
+            print(label, json.dumps(results[label][-1]), flush=True)
+    rows = []
+    for label, _ in configs:
+        walls = [r["wall_s"] for r in results[label]]
+        rows.append({"config": label, **results[label][-1],
+                     "wall_median_s": statistics.median(walls),
                      "wall_min_s": min(walls), "wall_max_s": max(walls)})
-        print(json.dumps(rows[-1]), flush=True)
     r0 = rows[0]
     lines = [f"\n## case1-window ({date.today().isoformat()})\n",
              f"Case I at {r0['n']}^2, {steps} steps from the checkpoint at t = "
