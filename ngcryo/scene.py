@@ -166,10 +166,12 @@ class TimeStepOptions:
             pass) from the linear extrapolation of (u, p) over the last two accepted steps,
             ``w_n + (dt / dt_prev)(w_n - w_{n-1})``, instead of ``w_n`` (default True). The
             step's load increment is then mostly in the initial guess: Case IV at maxh
-            L_R/40, 30 steps: mechanics iterations 164 -> 138, factorizations 31 -> 13,
-            max d equal to 1e-9 (benchmarks/RESULTS.md, "Ad-hoc runs of session 14"). The
-            converged step is the same to the Newton tolerance. Not applied to a
-            substepped first block (its substeps have ``predictor``) nor to d.
+            L_R/40, 30 steps: mechanics iterations 164 -> 136, factorizations 31 -> 14;
+            Case I at 200^2, 6 steps: iterations 34 -> 30; at Case I's 32^2, where the
+            front moves node by node, more iterations for fewer factorizations at the same
+            cost (docs/modelling-choices.md, "Nonlinear solvers"). The converged step is
+            the same to the Newton tolerance. Not applied to a substepped first block (its
+            substeps have ``predictor``) nor to d.
     """
 
     cutback: float = 0.5

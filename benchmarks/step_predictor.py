@@ -1,0 +1,64 @@
+"""One case run with the mechanics step predictor on and off: solver counts and max d.
+
+    python -m benchmarks.step_predictor CASE [--size S] [--steps N]
+
+``CASE`` is case1 ... case4; ``--size`` the mesh size of ``ngcryo run`` (cells per edge for
+cases I-II, maxh [m] for III-IV; default the case's); ``--steps`` stops after N steps
+(default: the whole run). Each setting runs in this process, one after the other; prints
+one JSON line per setting (Newton iterations and factorizations per block, passes,
+retries, substeps, block walls, max d). The counts are deterministic; the walls are one
+run each (benchmarks/RESULTS.md, "Ad-hoc runs of session 14").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+
+def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
+    from ngcryo.case_runner import make_case
+    from ngcryo.simulation import Simulation
+
+    case = make_case(case_name, mesh_size=size)
+    scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+        case.scene.time_step, step_predictor=predictor))
+    sim = Simulation(scene)
+    t0 = time.perf_counter()
+    totals: dict = {}
+    for info in sim.steps():
+        report = info.report
+        for group, counts in (("its", report.newton_iterations),
+                              ("facts", report.block_factorizations)):
+            for block, n in counts.items():
+                totals[f"{group} {block}"] = totals.get(f"{group} {block}", 0) + n
+        for key, n in (("passes", report.passes), ("retries", info.retries),
+                       ("substeps", report.substeps)):
+            totals[key] = totals.get(key, 0) + n
+        if steps is not None and info.step >= steps:
+            break
+    return {"case": case_name, "size": size, "predictor": predictor, "steps": sim.step_count,
+            "t": sim.t, **totals, "d_max": float(sim.store.gf["d"].vec.FV().NumPy().max()),
+            "block_wall_s": {b.name: round(b.wall, 2) for b in sim.blocks},
+            "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.step_predictor",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("case", choices=("case1", "case2", "case3", "case4"))
+    p.add_argument("--size", type=float, default=None)
+    p.add_argument("--steps", type=int, default=None)
+    args = p.parse_args(argv)
+    size = args.size
+    if size is not None and args.case in ("case1", "case2"):
+        size = int(size)
+    for predictor in (False, True):
+        print(json.dumps(run(args.case, size, args.steps, predictor)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
