@@ -2,8 +2,11 @@
 
     python -m benchmarks.step_predictor CASE [--size S] [--steps N]
 
-``CASE`` is case1 ... case4; ``--size`` the mesh size of ``ngcryo run`` (cells per edge for
-cases I-II, maxh [m] for III-IV; default the case's); ``--steps`` stops after N steps
+``CASE`` is case1 ... case4, or sent (the SENT validation at h = l/2 with load increments
+5e-4 / 5e-5 mm, the cheap configuration of ``python -m benchmarks run sent --quick``;
+its scene has the predictor off since session 14, this switches it on and off);
+``--size`` the mesh size of ``ngcryo run`` (cells per edge for cases I-II, maxh [m] for
+III-IV; default the case's); ``--steps`` stops after N steps
 (default: the whole run). Each setting runs in this process, one after the other; prints
 one JSON line per setting (Newton iterations and factorizations per block, passes,
 retries, substeps, block walls, max d). The counts are deterministic; the walls are one
@@ -18,13 +21,25 @@ import json
 import time
 
 
-def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
+def _scene(case_name: str, size):
+    if case_name == "sent":
+        from ngcryo.validation.sent import load_program, sent_scene
+
+        from .validations import MM, SENT_L
+
+        program = load_program(5e-4 * MM, 5e-5 * MM, switch=5e-3 * MM, end=7e-3 * MM)
+        return sent_scene(SENT_L, SENT_L / 2, program=program)
     from ngcryo.case_runner import make_case
+
+    return make_case(case_name, mesh_size=size).scene
+
+
+def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
     from ngcryo.simulation import Simulation
 
-    case = make_case(case_name, mesh_size=size)
-    scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
-        case.scene.time_step, step_predictor=predictor))
+    scene = _scene(case_name, size)
+    scene = dataclasses.replace(scene, time_step=dataclasses.replace(
+        scene.time_step, step_predictor=predictor))
     sim = Simulation(scene)
     t0 = time.perf_counter()
     totals: dict = {}
@@ -48,7 +63,7 @@ def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.step_predictor",
                                 description=__doc__.splitlines()[0])
-    p.add_argument("case", choices=("case1", "case2", "case3", "case4"))
+    p.add_argument("case", choices=("case1", "case2", "case3", "case4", "sent"))
     p.add_argument("--size", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
     args = p.parse_args(argv)

@@ -171,7 +171,9 @@ class TimeStepOptions:
             front moves node by node, more iterations for fewer factorizations at the same
             cost (docs/modelling-choices.md, "Nonlinear solvers"). The converged step is
             the same to the Newton tolerance. Not applied to a substepped first block (its
-            substeps have ``predictor``) nor to d.
+            substeps have ``predictor``) nor to d. Off in the SENT validation
+            (displacement-driven, linear in its first pass: 86 % more mechanics
+            iterations with it, ``ngcryo.validation.sent.sent_scene``).
     """
 
     cutback: float = 0.5

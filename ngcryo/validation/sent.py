@@ -28,7 +28,7 @@ import numpy as np
 
 from ..geometry import sent_mesh
 from ..parameters import sent_validation
-from ..scene import DisplacementBC, Scene
+from ..scene import DisplacementBC, Scene, TimeStepOptions
 from ..simulation import Simulation
 from ..solvers.staggered import StaggeredOptions
 
@@ -57,6 +57,13 @@ def sent_scene(l: float = 0.015 * MM, h_fine: float | None = None, order: int = 
     accepted after ``max_staggered`` passes (``accept_on_max``) and the propagation goes on
     in the next steps. The steps before the peak are converged to rel_tol = 1e-4; the
     number of unconverged steps is reported by :func:`run_sent`.
+
+    Without the mechanics step predictor (``TimeStepOptions.step_predictor``): the first
+    pass of a step is linear elasticity with d frozen, solved at once from the lifted
+    boundary increment, and an extrapolated guess only made the kept factorization's chord
+    steps longer -- h = l/2, increments 5e-4 / 5e-5 mm, first 12 steps: mechanics
+    iterations 352 -> 656, mechanics wall 14.3 -> 23.3 s, the same d to 5e-10
+    (``python -m benchmarks.step_predictor sent --steps 12``).
     """
     material = sent_validation(l)
     mesh = sent_mesh(h_fine or l / 2.0)
@@ -70,6 +77,7 @@ def sent_scene(l: float = 0.015 * MM, h_fine: float | None = None, order: int = 
                  groups=[["mechanics"], ["damage"]],
                  staggered=StaggeredOptions(max_its=max_staggered, rel_tol=1e-4,
                                             accept_on_max=True),
+                 time_step=TimeStepOptions(step_predictor=False),
                  name=f"sent_l{l / MM:g}mm")
 
 
