@@ -35,6 +35,7 @@ def _scene(case_name: str, size):
 
 
 def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
+    from ngcryo.output import summary
     from ngcryo.simulation import Simulation
 
     scene = _scene(case_name, size)
@@ -42,22 +43,17 @@ def run(case_name: str, size, steps: int | None, predictor: bool) -> dict:
         scene.time_step, step_predictor=predictor))
     sim = Simulation(scene)
     t0 = time.perf_counter()
-    totals: dict = {}
     for info in sim.steps():
-        report = info.report
-        for group, counts in (("its", report.newton_iterations),
-                              ("facts", report.block_factorizations)):
-            for block, n in counts.items():
-                totals[f"{group} {block}"] = totals.get(f"{group} {block}", 0) + n
-        for key, n in (("passes", report.passes), ("retries", info.retries),
-                       ("substeps", report.substeps)):
-            totals[key] = totals.get(key, 0) + n
         if steps is not None and info.step >= steps:
             break
-    return {"case": case_name, "size": size, "predictor": predictor, "steps": sim.step_count,
-            "t": sim.t, **totals, "d_max": float(sim.store.gf["d"].vec.FV().NumPy().max()),
+    wall = time.perf_counter() - t0
+    digest = summary(sim)  # the run's counters, summed over its steps
+    return {"case": case_name, "size": size, "predictor": predictor,
+            **{key: digest[key] for key in ("steps", "time", "newton_iterations",
+                                            "block_factorizations", "passes", "retries",
+                                            "substeps", "d_max")},
             "block_wall_s": {b.name: round(b.wall, 2) for b in sim.blocks},
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "wall_s": round(wall, 1)}
 
 
 def main(argv=None) -> int:

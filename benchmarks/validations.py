@@ -117,20 +117,17 @@ def case4_full_run(divisor):
     """Max d at the end vs the paper-mesh run; solver counts of the run."""
     from ngcryo import Simulation
     from ngcryo.cases import L_R, case4
+    from ngcryo.output import summary
 
     ref = json.loads(CASE4_PAPER_SUMMARY.read_text())
     case = case4(maxh=L_R / divisor)
     sim = Simulation(case.scene)
     sim.run()
     d_max = float(sim.store.gf["d"].vec.FV().NumPy().max())
-    its = {}
-    for info in sim.history:
-        for name, v in info.report.newton_iterations.items():
-            its[name] = its.get(name, 0) + v
+    digest = summary(sim)  # the run's counters, summed over its steps
     return {"error": abs(d_max / ref["d_max"] - 1.0), "steps": sim.step_count,
-            "retries": sum(info.retries for info in sim.history),
-            "mech_its": its.get("mechanics", 0),
-            "mech_facts": sum(info.report.block_factorizations.get("mechanics", 0)
-                              for info in sim.history),
+            "retries": digest["retries"],
+            "mech_its": digest["newton_iterations"].get("mechanics", 0),
+            "mech_facts": digest["block_factorizations"].get("mechanics", 0),
             "d_max": d_max, "d_max_reference": ref["d_max"], "triangles": case.scene.mesh.ne,
             "triangles_reference": ref["elements"]}

@@ -265,8 +265,8 @@ class Simulation:
             if self._substep_pending is not None:  # the substep history of error control
                 self._commit_substep_history()
             if self._step_predicted:  # this step's start, the predictor's older level
-                self._step_carry = self._carry(self._step_carry, self.store.gf_old,
-                                               self._step_predicted)
+                self._step_carry = self._carry(self._step_carry, {
+                    sym: self.store.gf_old[sym].vec for sym in self._step_predicted})
                 self.step_last = step_dt
             self.store.accept()
             if "damage" in self.fields:
@@ -583,15 +583,12 @@ class Simulation:
             self._substep_carry2 = self._carry(self._substep_carry2, self._substep_before2)
         self._substep_pending = None
 
-    def _carry(self, carry: dict | None, source: dict, symbols=None) -> dict:
-        """``carry`` (allocated on first use) set to a copy of the vectors of ``source``
-        (vectors or GridFunctions) of ``symbols``, by default the first block's."""
-        vectors = {sym: getattr(v, "vec", v) for sym, v in source.items()}
+    def _carry(self, carry: dict | None, source: dict) -> dict:
+        """``carry`` (allocated on first use) set to a copy of the vectors of ``source``."""
         if carry is None:
-            carry = {sym: vectors[sym].CreateVector()
-                     for sym in (symbols or self.blocks[0].symbols)}
+            carry = {sym: vec.CreateVector() for sym, vec in source.items()}
         for sym, vec in carry.items():
-            vec.data = vectors[sym]
+            vec.data = source[sym]
         return carry
 
     def _predict_step(self, symbols) -> None:
