@@ -279,6 +279,10 @@ def main(argv=None) -> int:
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)
         return 2
+    if args.last < 0:
+        print(f"benchmarks: error: --last {args.last}: must be >= 0 (0: all configurations)",
+              file=sys.stderr)
+        return 2
     if args.name in SCALING:
         cmd = "python -m benchmarks " + " ".join(argv if argv is not None else sys.argv[1:])
         return SCALING[args.name](args, Path(args.out), cmd)

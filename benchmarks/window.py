@@ -5,9 +5,10 @@
 Loads a Case I checkpoint (``DIR``: a run's ``checkpoint/`` folder; its mesh size is read
 from it), then times ``--steps`` steps of ``Simulation.steps()`` (building, loading and the
 first factorizations excluded: one warm-up step is taken first) in a fresh subprocess per
-run, for each configuration below (the repeats interleaved). A configuration switches parts of the solver off again
-in the worker only (nothing in the package changes), so the table shows what each part
-buys on the same steps; the iteration counts and max d show that the answer is the same.
+run, for each configuration below (the repeats interleaved). A configuration switches
+parts of the solver off again in the worker only (nothing in the package changes), so the
+table shows what each part buys on the same steps; the iteration counts and max d show that
+the answer is the same.
 """
 
 from __future__ import annotations
