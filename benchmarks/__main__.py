@@ -11,6 +11,8 @@
                                           [--timeout 1200] [--no-fallback]
     python -m benchmarks run linear-solvers [--sizes 200] [--repeats 5]
     python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3] [--last K]
+    python -m benchmarks run case1-cost --checkpoint DIR [--steps 6] [--repeats 3]
+                                        [--summary RUN/summary.json]   (benchmarks/cost_model.py)
     python -m benchmarks.time_convergence fixed|adaptive N END ...   (one Case I run, JSON)
     python -m benchmarks.merge_point [--substep H] [--dt DT] ...   (one Case II run, JSON)
     python -m benchmarks.scheme_cost REPEATS N END   (backward Euler vs BDF2 + sampling, medians)
@@ -169,10 +171,21 @@ def _case1_window(args, out: Path, cmd: str) -> int:
     return 0
 
 
+def _case1_cost(args, out: Path, cmd: str) -> int:
+    from .cost_model import run_cost
+
+    if not args.checkpoint:
+        print("benchmarks: error: case1-cost needs --checkpoint DIR", file=sys.stderr)
+        return 2
+    run_cost(args.checkpoint, args.steps, args.repeats, cmd, args.summary)
+    return 0
+
+
 #: benchmarks with their own runner and table (benchmarks/scaling.py, linear_solvers.py,
 #: window.py)
 SCALING = {"case1-scaling": _case1_scaling, "case4-memory": _case4_memory,
-           "linear-solvers": _linear_solvers, "case1-window": _case1_window}
+           "linear-solvers": _linear_solvers, "case1-window": _case1_window,
+           "case1-cost": _case1_cost}
 SIZES_DEFAULT = "50,100,200"
 
 
@@ -271,13 +284,23 @@ def main(argv=None) -> int:
     g.add_argument("--no-fallback", action="store_true",
                    help="case4-memory: after --timeout, report the stopped step only")
     g.add_argument("--checkpoint", default="",
-                   help="case1-window: a Case I run's checkpoint folder")
-    g.add_argument("--steps", type=int, default=6, help="case1-window: steps timed")
+                   help="case1-window / case1-cost: a Case I run's checkpoint folder")
+    g.add_argument("--steps", type=int, default=6,
+                   help="case1-window / case1-cost: steps timed")
+    g.add_argument("--summary", default="",
+                   help="case1-cost: a whole run's summary.json to project the costs on")
     g.add_argument("--last", type=int, default=0,
                    help="case1-window: only the last K configurations (0: all)")
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)
+        return 2
+    if args.steps < 1:
+        print(f"benchmarks: error: --steps {args.steps}: must be >= 1", file=sys.stderr)
+        return 2
+    if args.summary and not Path(args.summary).is_file():
+        print(f"benchmarks: error: --summary {args.summary}: no such file (a run's "
+              "summary.json)", file=sys.stderr)
         return 2
     if args.last < 0:
         print(f"benchmarks: error: --last {args.last}: must be >= 0 (0: all configurations)",

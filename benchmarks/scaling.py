@@ -38,16 +38,24 @@ class _Timers:
     def entry(self, name):
         return self.blocks.setdefault(name, {"solve_s": 0.0, "solve_calls": 0,
                                              "linearize_s": 0.0, "factorize_s": 0.0,
-                                             "factorizations": 0, "iterations": 0})
+                                             "factorizations": 0, "iterations": 0,
+                                             "apply_s": 0.0, "applies": 0,
+                                             "history_s": 0.0, "history_updates": 0})
 
 
 class _TimedForm:
-    """Forwards everything to the BilinearForm; times AssembleLinearization."""
+    """Forwards everything to the BilinearForm; times AssembleLinearization and Apply."""
 
     def __init__(self, form, entry):
         object.__setattr__(self, "_form", form)
         object.__setattr__(self, "_entry", entry)
 
+    def Apply(self, *args, **kw):
+        t0 = time.perf_counter()
+        out = self._form.Apply(*args, **kw)
+        self._entry["apply_s"] += time.perf_counter() - t0
+        self._entry["applies"] += 1
+        return out
     def AssembleLinearization(self, *args, **kw):
         t0 = time.perf_counter()
         out = self._form.AssembleLinearization(*args, **kw)
@@ -59,22 +67,31 @@ class _TimedForm:
 
 
 def _instrument() -> _Timers:
+    """Wrap ``Block.solve`` (its form by a :class:`_TimedForm` during the call: residual
+    evaluations), ``newton._factorize`` (assembly + numeric factorization) and
+    ``DamageField.update_history`` (psi_0 at the history points and samples, inside the
+    damage block's solve) in this process; the times and counts go to the returned timers,
+    per block."""
+    from ngcryo.physics import damage as damage_mod
     from ngcryo.solvers import block as block_mod
     from ngcryo.solvers import newton as newton_mod
 
     timers = _Timers()
     orig_solve = block_mod.Block.solve
     orig_factorize = newton_mod._factorize
+    orig_history = damage_mod.DamageField.update_history
 
     def solve(self, *args, **kw):
         e = timers.entry(self.name)
         timers.current.append(self.name)
+        form, self.a = self.a, _TimedForm(self.a, e)
         t0 = time.perf_counter()
         try:
             report = orig_solve(self, *args, **kw)
         finally:
             e["solve_s"] += time.perf_counter() - t0
             e["solve_calls"] += 1
+            self.a = form
             timers.current.pop()
         e["iterations"] += report.iterations
         return report
@@ -82,13 +99,23 @@ def _instrument() -> _Timers:
     def factorize(a, *args, **kw):
         e = timers.entry(timers.current[-1] if timers.current else "?")
         t0 = time.perf_counter()
-        inv = orig_factorize(_TimedForm(a, e), *args, **kw)
+        inv = orig_factorize(a if isinstance(a, _TimedForm) else _TimedForm(a, e), *args, **kw)
         e["factorize_s"] += time.perf_counter() - t0  # includes the linearization
         e["factorizations"] += 1
         return inv
 
+    def update_history(self, *args, **kw):
+        e = timers.entry(timers.current[-1] if timers.current else "?")
+        t0 = time.perf_counter()
+        try:
+            return orig_history(self, *args, **kw)
+        finally:
+            e["history_s"] += time.perf_counter() - t0
+            e["history_updates"] += 1
+
     block_mod.Block.solve = solve
     newton_mod._factorize = factorize
+    damage_mod.DamageField.update_history = update_history
     return timers
 
 

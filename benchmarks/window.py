@@ -36,18 +36,26 @@ CONFIGS = {
 }
 
 
-def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bool,
-           predictor: bool) -> dict:
-    import numpy as np
-
+def load_case1(folder: str):
+    """(Simulation, metadata, n): Case I with the defaults at the checkpoint's mesh size,
+    resumed from the checkpoint ``folder``."""
     from ngcryo import Simulation, checkpoint
     from ngcryo.cases import case1
-    from ngcryo.solvers import newton
 
     meta = checkpoint.read_metadata(folder)
     n = int(round((meta["fingerprint"]["elements"]) ** 0.5))
     sim = Simulation(case1(n=n).scene)
     checkpoint.load(sim, folder)
+    return sim, meta, n
+
+
+def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bool,
+           predictor: bool) -> dict:
+    import numpy as np
+
+    from ngcryo.solvers import newton
+
+    sim, meta, n = load_case1(folder)
     if not flags:
         newton.DIRECT_SOLVERS["pardiso"] = ("pardiso", {})
     for block in sim.blocks:
