@@ -13,8 +13,9 @@ predictors, boundary data). Per block it reports the calls per unit of work ((T,
 substep; mechanics and damage: per staggered pass) and the median cost per call.
 
 With ``--summary`` (a whole run's summary.json at the same mesh) the per-unit costs times
-that run's units (its accepted substeps and passes; the retried attempts are not in those
-counts, so the projection is a lower bound) give each block's projected wall next to the
+that run's units (its accepted substeps and passes; its retried attempts are not in those
+counts, so the projection is a lower bound where the window has no more retries than the
+run) give each block's projected wall next to the
 run's measured one -- the check that the window represents the run -- and the floor that
 a wall target leaves for each block.
 """
@@ -95,14 +96,14 @@ def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "")
         runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
         print(json.dumps(runs[-1]), flush=True)
     r0 = runs[0]
-    units = {"substep": r0["substeps"], "pass": r0["passes"]}
     lines = [f"\n## case1-cost ({date.today().isoformat()})\n",
              f"Case I at {r0['n']}^2, {steps} steps from the checkpoint at t = "
              f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s: {r0['substeps']} (T, phi) "
-             f"substeps, {r0['passes']} staggered passes, {r0['retries']} retries), after one "
-             "warm-up step, each repeat in a fresh process; operations timed by wrappers in "
+             f"substeps, {r0['passes']} staggered passes, {r0['retries']} retried steps), after "
+             "one warm-up step, each repeat in a fresh process; operations timed by wrappers in "
              "the worker (benchmarks/cost_model.py). Calls are per unit of work ((T, phi): "
-             "substep; mechanics, damage: staggered pass); costs are medians over the repeats "
+             "substep; mechanics, damage: staggered pass; the units of retried attempts "
+             "included); costs are medians over the repeats "
              "of the mean per call; \"other\" (back-solves, norms, predictors, boundary data) "
              "and the block's wall are per unit.\n",
              f"Command: `{cmd}`; machine: {_machine()}; {repeats} runs, window wall median "
@@ -117,7 +118,7 @@ def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "")
         if name not in r0["blocks"]:
             continue
         e0 = r0["blocks"][name]
-        u = max(units[unit], 1)
+        u = max(e0["solve_calls"], 1)  # the units done, of retried attempts too
         costs = [per_call(r["blocks"][name]) for r in runs]
         med = {k: statistics.median(c[k] for c in costs) for k in costs[0]}
         wall = statistics.median(r["blocks"][name]["solve_s"] for r in runs) / u
