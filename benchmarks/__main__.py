@@ -164,9 +164,6 @@ def _linear_solvers(args, out: Path, cmd: str) -> int:
 def _case1_window(args, out: Path, cmd: str) -> int:
     from .window import run_window
 
-    if not args.checkpoint:
-        print("benchmarks: error: case1-window needs --checkpoint DIR", file=sys.stderr)
-        return 2
     run_window(args.checkpoint, args.steps, args.repeats, cmd, args.last)
     return 0
 
@@ -174,11 +171,12 @@ def _case1_window(args, out: Path, cmd: str) -> int:
 def _case1_cost(args, out: Path, cmd: str) -> int:
     from .cost_model import run_cost
 
-    if not args.checkpoint:
-        print("benchmarks: error: case1-cost needs --checkpoint DIR", file=sys.stderr)
-        return 2
     run_cost(args.checkpoint, args.steps, args.repeats, cmd, args.summary)
     return 0
+
+
+#: benchmarks that start from a Case I run's checkpoint (--checkpoint DIR)
+FROM_CHECKPOINT = ("case1-window", "case1-cost")
 
 
 #: benchmarks with their own runner and table (benchmarks/scaling.py, linear_solvers.py,
@@ -294,6 +292,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.repeats < 1 or args.large_repeats < 1:
         print("benchmarks: error: --repeats must be >= 1", file=sys.stderr)
+        return 2
+    if args.name in FROM_CHECKPOINT and not args.checkpoint:
+        print(f"benchmarks: error: {args.name} needs --checkpoint DIR", file=sys.stderr)
         return 2
     if args.steps < 1:
         print(f"benchmarks: error: --steps {args.steps}: must be >= 1", file=sys.stderr)
