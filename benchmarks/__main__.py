@@ -171,7 +171,7 @@ def _case1_window(args, out: Path, cmd: str) -> int:
 def _case1_cost(args, out: Path, cmd: str) -> int:
     from .cost_model import run_cost
 
-    run_cost(args.checkpoint, args.steps, args.repeats, cmd, args.summary)
+    run_cost(args.checkpoint, args.steps, args.repeats, cmd, args.summary, out)
     return 0
 
 

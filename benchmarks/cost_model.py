@@ -10,7 +10,8 @@ worker only (``benchmarks.scaling._instrument``: residual evaluations ``Apply``,
 assemblies ``AssembleLinearization``, numeric factorizations ``Update``, the damage
 history's psi_0 evaluations; "other" is the rest of a block's solves: back-solves, norms,
 predictors, boundary data). Per block it reports the calls per unit of work ((T, phi): per
-substep; mechanics and damage: per staggered pass) and the median cost per call.
+substep; mechanics and damage: per staggered pass) and the median cost per call; the raw
+timers of every repeat go to ``<--out>/case1-cost.json``.
 
 With ``--summary`` (a whole run's summary.json at the same mesh) the per-unit costs times
 that run's units (its accepted substeps and passes; its retried attempts are not in those
@@ -73,8 +74,10 @@ def per_call(entry: dict) -> dict:
             "other": other}
 
 
-def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "") -> dict:
-    """Run the workers, append the cost table (and the projection) to RESULTS.md."""
+def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "",
+             out_dir: Path | None = None) -> dict:
+    """Run the workers, append the cost table (and the projection) to RESULTS.md; the
+    workers' raw timers go to ``out_dir/case1-cost.json``."""
     from ngcryo import checkpoint
 
     from .scaling import _append, _machine
@@ -135,6 +138,9 @@ def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "")
     if summary:
         out["projection"] = _projection(lines, per_unit, whole, summary)
     _append(lines)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "case1-cost.json").write_text(json.dumps(out, indent=1))
     return out
 
 
