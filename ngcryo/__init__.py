@@ -1,14 +1,18 @@
 """ngcryo: coupled freezing, finite-deformation mechanics and phase-field damage on NGSolve.
 
-Implements the model of "JMPS_cryo_2025" (heat conduction with latent heat, Allen--Cahn
-freezing, slightly compressible neo-Hookean elasticity with a thermal/phase-change
-eigenstrain, AT2 damage) with its validations. Flat public namespace::
+Implements the model of Saeedi, Devireddy & Kothari, J. Mech. Phys. Solids (2026),
+arXiv:2511.15500 (heat conduction with latent heat, Allen--Cahn freezing, slightly
+compressible neo-Hookean elasticity with a thermal/phase-change eigenstrain, AT2 damage)
+with its validations. Flat public namespace::
 
     import ngcryo as nc
     scene = nc.Scene(mesh=..., material=nc.representative_cases(), physics=[...], ...)
     sim = nc.Simulation(scene)
     sim.run()
 """
+
+from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+from importlib.metadata import version as _version
 
 from .errors import BoundsError, ConvergenceError, SimulationError
 from .parameters import (DamageParameters, ElasticParameters, FreezingParameters, Material,
@@ -18,7 +22,10 @@ from .scene import PAPER_GROUPS, PHYSICS, DisplacementBC, Pin, Scene, TimeStepOp
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
 
-__version__ = "0.1.0"
+try:  # one source: `version` in pyproject.toml, read from the installed package's metadata
+    __version__ = _version("ngcryo")
+except _PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "BoundsError", "ConvergenceError", "SimulationError",

@@ -1,4 +1,4 @@
-"""Command line: ``ngcryo run CASE``, ``ngcryo validate NAME``, ``ngcryo list``.
+"""Command line: ``ngcryo run CASE``, ``ngcryo validate NAME``, ``ngcryo list``, ``ngcryo --version``.
 
 Exit status 2 with a one-line message for bad input (argparse and ValueError), 1 for a run
 that stopped (SimulationError), 128 + the signal number for a run stopped by SIGINT (130) or
@@ -18,7 +18,10 @@ __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     p = argparse.ArgumentParser(prog="ngcryo", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the validations and cases")
     r = sub.add_parser("run", help="run one of the paper's representative cases (§5)")
