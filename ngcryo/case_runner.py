@@ -4,8 +4,10 @@ Outputs in the case folder: line profiles at the paper's instants (``profiles.cs
 ``profiles.png``), contour plots at the end (``contours.png``) and at each output instant
 (``evolution/contours_tau<tau>.png``, the paper's appendix panels), a ParaView series of all
 fields at the output instants (``vtk/``), for Case III the probe history
-(``probe.csv``), ``summary.json`` (extremes, cost, ``status``), and the restart state
-(``checkpoint/``, format in :mod:`ngcryo.checkpoint`).
+(``probe.csv``), the integral quantities of every accepted step (``series.csv``,
+``series.png``: :class:`ngcryo.output.SeriesRecorder`), ``summary.json`` (extremes, the
+series' end values and peaks, cost, ``status``), and the restart state (``checkpoint/``,
+format in :mod:`ngcryo.checkpoint`).
 
 No run lost (docs/stability.md, "No run lost"):
 
@@ -13,7 +15,8 @@ No run lost (docs/stability.md, "No run lost"):
   VTK files are renamed into place from ``vtk/.partial/``);
 * a checkpoint is written at every output instant, every ``checkpoint_every`` steps, every
   ``checkpoint_wall`` seconds of wall time, at an interruption and at the end; it holds the
-  simulation state and the recorders (profiles, probe, the list of VTK files, wall time),
+  simulation state and the recorders (profiles, probe, series rows, the list of VTK
+  files, wall time),
   so ``resume=True`` continues a killed run and writes the same final files;
 * SIGINT / SIGTERM (while ``run_case`` runs in the main thread) finish the current step,
   write a checkpoint and the outputs so far, and raise :class:`RunInterrupted` (the CLI
@@ -53,7 +56,8 @@ __all__ = [
 ]
 
 #: files written by :func:`run_case` (removed by ``overwrite``)
-RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "summary.json")
+RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "series.csv",
+             "series.png", "summary.json")
 #: folders written by :func:`run_case` (removed by ``overwrite``)
 RUN_FOLDERS = ("vtk", "checkpoint", "evolution")
 CHECKPOINT_FOLDER = "checkpoint"
@@ -270,12 +274,16 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         _remove_temp_files(out)
         recorder = output.LineProfileRecorder(case.line[0], case.line[1], case.instants)
         vtk = output.VTKSeries(sim, out / "vtk")
+        series = output.SeriesRecorder(sim, out / "series.csv")
         probe = {"time": [], "psi_el": [], "phi": []}
         wall_before = 0.0
         if resume:
             recorder.load_arrays({k[len("profiles/"):]: v for k, v in ck.extra_arrays.items()
                                   if k.startswith("profiles/")})
             vtk.restore(ck.extra.get("vtk", []))
+            # (rows after the checkpoint, written by the killed run, are dropped and redone)
+            series.restore({k[len("series/"):]: v for k, v in ck.extra_arrays.items()
+                            if k.startswith("series/")})
             probe = {k: [float(v) for v in ck.extra_arrays.get(f"probe/{k}", [])]
                      for k in probe}
             wall_before = float(ck.extra.get("wall", 0.0))
@@ -285,11 +293,13 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
             sim.initialise()
             recorder.record(sim, time=0.0)
             vtk.write(0.0)
+            series.start()  # the header; one row per accepted step follows
             _evolution_panel(sim, case, out)
 
         def save_checkpoint(complete: bool = False):
             arrays = {f"profiles/{k}": v for k, v in recorder.to_arrays().items()}
             arrays.update({f"probe/{k}": np.asarray(v, dtype=float) for k, v in probe.items()})
+            arrays.update({f"series/{k}": v for k, v in series.to_arrays().items()})
             extra = {"case": case.name, "run": run_options, "vtk": vtk.state(),
                      "wall": wall_before + time.perf_counter() - t0, "complete": complete}
             checkpoint.save(sim, ck_dir, arrays, extra)
@@ -300,6 +310,7 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         try:
             for info in sim.steps():
                 recorder(sim, info)
+                series(sim, info)
                 at_instant = _matches(info.time, case.instants)
                 if at_instant:
                     vtk.write(info.time)
@@ -335,7 +346,9 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         if case.probe is not None:
             write_csv(out / "probe.csv", probe,
                       header=f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")
-        data = output.summary(sim, wall)
+        series.plot(out / "series.png", title=f"{case.name}: integral quantities",
+                    t_ref=case.t_R)
+        data = output.summary(sim, wall, series=series)
         data["case"] = case.name
         data["status"] = ("complete" if complete else "interrupted" if failure is None
                           else f"failed: {failure}")

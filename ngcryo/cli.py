@@ -178,7 +178,8 @@ def _run(args) -> int:
               f"{shlex.quote(str(out))}", file=sys.stderr)
         return stop.exit_status
     print(json.dumps(summary, indent=2))
-    print(f"wrote {out}/: profiles.csv/.png, contours.png, vtk/, summary.json, checkpoint/")
+    print(f"wrote {out}/: profiles.csv/.png, contours.png, series.csv/.png, vtk/, "
+          "summary.json, checkpoint/")
     return 0
 
 

@@ -65,7 +65,8 @@ from ngsolve import z as _Z
 from .validation.report import atomic_path, save_figure, write_csv
 
 __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_FIELDS",
-           "SCALAR_NAMES", "STAGING", "UNITS", "LineProfileRecorder", "VTKSeries", "contour_plot",
+           "SCALAR_NAMES", "SERIES_COLUMNS", "STAGING", "UNITS", "LineProfileRecorder",
+           "SeriesRecorder", "VTKSeries", "contour_plot",
            "line_profile", "project_history", "scalar_fields", "summary", "vertex_values",
            "write_summary"]
 
@@ -793,13 +794,235 @@ class VTKSeries:
         self.write(info.time)
 
 
+# -- per-step series ------------------------------------------------------------------------
+#: columns of :class:`SeriesRecorder` (``series.csv``), in order
+SERIES_COLUMNS = ("time", "d_max", "crack_energy", "elastic_energy", "frozen_fraction",
+                  "damaged_fraction")
+#: the field each series column needs (an inactive field leaves its cells empty)
+SERIES_FIELDS = {"d_max": "damage", "crack_energy": "damage", "elastic_energy": "mechanics",
+                 "frozen_fraction": "freezing", "damaged_fraction": "damage"}
+#: the threshold of ``damaged_fraction``: the volume fraction where d > DAMAGE_THRESHOLD
+DAMAGE_THRESHOLD = 0.1
+SERIES_LABELS = {"d_max": r"$\max\, d$", "crack_energy": r"$\Gamma$",
+                 "elastic_energy": r"$\int \psi_{el}\, dV$",
+                 "frozen_fraction": r"$\int (1-\phi)\, dV / V$",
+                 "damaged_fraction": r"$|\{d > %g\}| / V$" % DAMAGE_THRESHOLD}
+
+
+def series_units(dim: int) -> dict:
+    """Units of the series columns on a ``dim``-dimensional mesh (energies per unit
+    thickness in 2D)."""
+    energy = "J/m" if dim == 2 else "J"
+    return {"time": "s", "d_max": "-", "crack_energy": energy, "elastic_energy": energy,
+            "frozen_fraction": "-", "damaged_fraction": "-"}
+
+
+class SeriesRecorder:
+    """Integral quantities of every accepted step: a ``sim.run(callback=...)`` callback that
+    keeps one row per call and appends it to a CSV file (``series.csv`` of ``ngcryo run``).
+
+    Columns (:data:`SERIES_COLUMNS`), on the reference configuration, V = int 1 dV:
+
+    * ``time`` [s];
+    * ``d_max`` [-]: the largest d over the element-vertex samples, the definition of
+      ``summary()["d_max"]`` (for P1 d its largest nodal value);
+    * ``crack_energy`` Gamma = int G_c (d^2 / (2 l) + l/2 |grad d|^2) dV [J/m in 2D, per unit
+      thickness; J in 3D] (``constitutive.crack_density``; exact quadrature for P1/Q1 d on
+      straight elements);
+    * ``elastic_energy`` = int psi_el dV [J/m in 2D; J in 3D], the degraded stored energy of
+      the mechanics field (``sim.quantity("psi_el")``). In the mixed u--p formulation this
+      is the perturbed-Lagrangian density g_d (mu/2 (Ibar_1^e - 3) + p ln J^e - p^2/(2K))
+      evaluated at the discrete (u, p): it equals g_d psi_0 where p = K ln J^e holds
+      pointwise, and differs from int g_d psi_0 by the discrete pressure's mismatch
+      (second order in it) elsewhere;
+    * ``frozen_fraction`` = int (1 - phi) dV / V [-] (phi = 1 liquid, 0 ice);
+    * ``damaged_fraction`` = |{d > 0.1}| / V [-]: the indicator ``IfPos(d - 0.1, 1, 0)``
+      integrated with a Gauss rule of order 2 p_d + 6 (the same as the study's
+      ``damaged_fraction``), exact on elements the level set d = 0.1 does not cross; on a
+      crossed element the error is at most its volume.
+
+    The integrals use ``ngsolve.Integrate`` with order 2 p + 2 (p the largest polynomial
+    order of the fields involved), the indicator excepted. A column whose field is not
+    active in the scene is empty (None in :attr:`rows`, an empty CSV cell).
+
+    Parameters
+    ----------
+    sim : ngcryo.Simulation
+    path : path-like, optional
+        CSV file. :meth:`start` (re)writes it atomically with the rows so far, every
+        :meth:`record` then appends its row and flushes: a killed run keeps the rows
+        written (a resumed run rewrites the file from the checkpoint's rows,
+        :meth:`restore`). Without a path the rows are only kept in memory.
+    damage_threshold : float
+        Threshold of ``damaged_fraction`` (default 0.1).
+    """
+
+    def __init__(self, sim, path=None, damage_threshold: float = DAMAGE_THRESHOLD):
+        from ngsolve import IfPos, Integrate
+
+        from .constitutive import crack_density
+
+        self.sim = sim
+        self.path = None if path is None else Path(path)
+        self.threshold = float(damage_threshold)
+        self.units = series_units(sim.mesh.dim)
+        self.active = {c: SERIES_FIELDS[c] in sim.fields for c in SERIES_COLUMNS[1:]}
+        self.rows: list[dict] = []
+        self._integrate = Integrate
+        mesh = sim.mesh
+        self.volume = float(Integrate(CoefficientFunction(1.0), mesh, order=2))
+        gf = sim.store.gf
+        self._integrals = {}  # name -> (compiled CF, order)
+        if "damage" in sim.fields:
+            d = gf["d"]
+            pd = d.space.globalorder
+            dmg = sim.scene.material.damage
+            from ngsolve import Grad
+
+            self._integrals["crack_energy"] = (
+                crack_density(d, Grad(d), dmg).Compile(), 2 * pd + 2)
+            self._integrals["damaged_fraction"] = (
+                IfPos(d - self.threshold, 1.0, 0.0).Compile(), 2 * pd + 6)
+            self._sampling = _VertexSampling(mesh)
+            self._d = d
+        if "mechanics" in sim.fields:
+            pu = max(g.space.globalorder for g in gf.values())  # psi_el reads them all
+            self._integrals["elastic_energy"] = (
+                CoefficientFunction(sim.quantity("psi_el")).Compile(), 2 * pu + 2)
+        if "freezing" in sim.fields:
+            phi = gf["phi"]
+            self._integrals["frozen_fraction"] = (
+                CoefficientFunction(1.0 - phi).Compile(), 2 * phi.space.globalorder + 2)
+
+    # -- values -------------------------------------------------------------------------
+    def values(self, time: float | None = None) -> dict:
+        """The row of the current state (labelled ``time``, default ``sim.t``)."""
+        sim = self.sim
+        row = {c: None for c in SERIES_COLUMNS}
+        row["time"] = float(sim.t if time is None else time)
+        for name, (cf, order) in self._integrals.items():
+            value = float(self._integrate(cf, sim.mesh, order=order))
+            if name in ("frozen_fraction", "damaged_fraction"):
+                value /= self.volume
+            row[name] = value
+        if "damage" in sim.fields:
+            row["d_max"] = float(np.max(self._sampling.samples(self._d)))
+        return row
+
+    def record(self, time: float | None = None) -> dict:
+        """Compute, keep and (with a path) append the row of the current state."""
+        row = self.values(time)
+        self.rows.append(row)
+        if self.path is not None:
+            if not self.path.is_file():
+                self.start()
+            else:
+                with open(self.path, "a", newline="") as fh:
+                    fh.write(self._line(row))
+                    fh.flush()
+        return row
+
+    def __call__(self, sim, info) -> None:
+        """Callback form: one row per accepted step, at ``info.time``."""
+        self.record(info.time)
+
+    # -- file ---------------------------------------------------------------------------
+    def _header(self) -> str:
+        units = ", ".join(f"{c} {self.units[c]}" for c in SERIES_COLUMNS)
+        inactive = [c for c in SERIES_COLUMNS[1:] if not self.active[c]]
+        text = (f"# per accepted step; units: {units}; damaged_fraction: d > {self.threshold:g}"
+                + (f"; empty (inactive field): {', '.join(inactive)}" if inactive else "")
+                + "\n")
+        return text + ",".join(SERIES_COLUMNS) + "\n"
+
+    @staticmethod
+    def _line(row: dict) -> str:
+        cells = []
+        for c in SERIES_COLUMNS:
+            v = row.get(c)
+            cells.append("" if v is None else repr(float(v)))
+        return ",".join(cells) + "\n"
+
+    def start(self) -> Path:
+        """(Re)write the CSV atomically: header and the rows so far."""
+        if self.path is None:
+            raise ValueError("SeriesRecorder.start: no path")
+        with atomic_path(self.path) as tmp:
+            tmp.write_text(self._header() + "".join(self._line(r) for r in self.rows))
+        return self.path
+
+    # -- checkpoint ---------------------------------------------------------------------
+    def to_arrays(self) -> dict:
+        """The rows as one float array per column (NaN for an empty cell), for a
+        checkpoint; :meth:`restore` reads them back exactly."""
+        return {c: np.array([np.nan if r[c] is None else float(r[c]) for r in self.rows],
+                            dtype=float) for c in SERIES_COLUMNS}
+
+    def restore(self, arrays: dict) -> None:
+        """Continue from the rows of a checkpoint (:meth:`to_arrays`): rows written after it
+        (by a run killed later) are dropped; the CSV is rewritten (with a path)."""
+        n = len(np.asarray(arrays.get("time", [])))
+        rows = []
+        for k in range(n):
+            row = {}
+            for c in SERIES_COLUMNS:
+                col = np.asarray(arrays.get(c, np.full(n, np.nan)), dtype=float)
+                v = float(col[k])
+                row[c] = None if (c != "time" and not self.active[c]) or math.isnan(v) else v
+            rows.append(row)
+        self.rows = rows
+        if self.path is not None:
+            self.start()
+
+    # -- digest and figure --------------------------------------------------------------
+    def digest(self) -> dict:
+        """``{name: {"end", "peak", "peak_time"}}`` of the active integral columns
+        (crack_energy, elastic_energy, frozen_fraction, damaged_fraction): the last row's
+        value, the largest row value and the time of its first occurrence [s]; None
+        without rows."""
+        out = {}
+        for c in ("crack_energy", "elastic_energy", "frozen_fraction", "damaged_fraction"):
+            if not self.active[c]:
+                continue
+            pairs = [(r["time"], r[c]) for r in self.rows
+                     if r[c] is not None and math.isfinite(r[c])]
+            if not pairs:
+                out[c] = {"end": None, "peak": None, "peak_time": None}
+                continue
+            k = int(np.argmax([v for _, v in pairs]))
+            end = self.rows[-1][c]
+            out[c] = {"end": None if end is None else _finite_or_none(end),
+                      "peak": float(pairs[k][1]), "peak_time": float(pairs[k][0])}
+        return out
+
+    def plot(self, path, title: str | None = None, t_ref: float | None = None) -> Path | None:
+        """PNG with one small panel per active column against time; None without rows."""
+        names = [c for c in SERIES_COLUMNS[1:] if self.active[c]]
+        if not self.rows or not names:
+            return None
+        t = np.array([r["time"] for r in self.rows], dtype=float)
+        fig, axes = _figure(len(names), ncols=min(3, len(names)), size=(3.6, 2.8))
+        for ax, name in zip(axes, names):
+            v = np.array([np.nan if r[name] is None else r[name] for r in self.rows])
+            ax.plot(t / t_ref if t_ref else t, v, lw=1.2)
+            ax.set_xlabel(r"$\tau = t/t_R$" if t_ref else "$t$ [s]")
+            ax.set_ylabel(f"{SERIES_LABELS[name]} [{self.units[name]}]")
+            ax.set_title(name, fontsize=9)
+            ax.grid(alpha=0.3)
+        for ax in axes[len(names):]:
+            ax.set_visible(False)
+        if title:
+            fig.suptitle(title)
+        return save_figure(fig, path)
+
+
 # -- summary ---------------------------------------------------------------------------------
 def _finite_or_none(v):
     v = float(v)
     return v if math.isfinite(v) else None
 
 
-def summary(sim, wall_time: float | None = None) -> dict:
+def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None = None) -> dict:
     """JSON-serializable digest of a run.
 
     Field extrema are over the element-vertex samples of the current state (see module
@@ -814,12 +1037,17 @@ def summary(sim, wall_time: float | None = None) -> dict:
     included) and ``block_wall`` [s] (per block: its solves, the damage history's update
     included; the rest of ``step_wall`` is the step control, bounds checks and the
     staggered change norms); plus ``time`` (simulated, [s]) and ``wall_time`` [s] as given.
+    With ``series``: ``crack_energy``, ``elastic_energy``, ``frozen_fraction`` and
+    ``damaged_fraction``, each ``{"end", "peak", "peak_time"}`` over its rows
+    (:meth:`SeriesRecorder.digest`; only the active ones).
 
     Parameters
     ----------
     sim : ngcryo.Simulation
     wall_time : float, optional
         Wall-clock time of the run [s] (e.g. including meshing and output).
+    series : SeriesRecorder, optional
+        The run's per-step series (its end values, peaks and peak times are added).
 
     Returns
     -------
@@ -869,6 +1097,8 @@ def summary(sim, wall_time: float | None = None) -> dict:
         "block_wall": block_wall,
         "wall_time": None if wall_time is None else float(wall_time),
     })
+    if series is not None:
+        out.update(series.digest())
     return out
 
 
