@@ -9,7 +9,7 @@ quasi-static step, damage increment or number of history samples per substep
 (where the fronts of the left and bottom edges meet), the global max d (nodal), d on the
 paper's line at X1 = -0.375 L_R, the step, substep and Newton counts, and the wall time per
 block. The table "What the cap costs" of docs/modelling-choices.md was made with these
-runs (benchmarks/RESULTS.md, "Ad-hoc runs of session 10").
+runs.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Wall time of Case I under the cases' step control, backward Euler with step-end history
-against BDF2 with substep sampling (the cases' default since session 8); one line per run,
+against BDF2 with substep sampling (the cases' default); one line per run,
 then medians.
 
     python -m benchmarks.scheme_cost REPEATS N END     # e.g. 3 24 1.0

@@ -186,8 +186,8 @@ SUBSTEP_FRONT_SETUP = {False: (40, 17.1), True: (24, 17.1)}
 
 
 def substep_front_configs(quick: bool):
-    """Backward Euler at the cases' 0.02 s cap of session 8 against BDF2 at 0.02-0.08 s
-    (0.04 s the cases' since session 9), with the cases' error control, while the front runs
+    """Backward Euler at a 0.02 s cap against BDF2 at 0.02-0.08 s (0.04 s the cases'),
+    with the cases' error control, while the front runs
     (the phase whose substeps the cap sets)."""
     from ngcryo.cases import SUBSTEP_TOLERANCE, THERMAL_SUBSTEP
 

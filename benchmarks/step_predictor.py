@@ -4,13 +4,13 @@
 
 ``CASE`` is case1 ... case4, or sent (the SENT validation at h = l/2 with load increments
 5e-4 / 5e-5 mm, the cheap configuration of ``python -m benchmarks run sent --quick``;
-its scene has the predictor off since session 14, this switches it on and off);
+its scene has the predictor off, this switches it on and off);
 ``--size`` the mesh size of ``ngcryo run`` (cells per edge for cases I-II, maxh [m] for
 III-IV; default the case's); ``--steps`` stops after N steps
 (default: the whole run). Each setting runs in this process, one after the other; prints
 one JSON line per setting (Newton iterations and factorizations per block, passes,
 retries, substeps, block walls, max d). The counts are deterministic; the walls are one
-run each (benchmarks/RESULTS.md, "Ad-hoc runs of session 14").
+run each (benchmarks/RESULTS.md, "Step predictor on and off").
 """
 
 from __future__ import annotations

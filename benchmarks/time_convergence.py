@@ -10,11 +10,12 @@ step or substep control (``target_change = {}``, ``adapt_substeps=False``, no
 ``adaptive``: the cases' step control with another largest substep, damage target or an
 added front target (``target_change["phi"]``). ``--rtol`` sets rtol = xtol of the (T, phi)
 block (and, with ``fixed``, of mechanics). The numbers of docs/modelling-choices.md, "Time-
-step error of max d at fine meshes", were made with these runs (benchmarks/RESULTS.md,
-"Ad-hoc runs of session 7"). ``--scheme``: the (T, phi) substeps' time discretization
-(``TimeStepOptions.substep_scheme``: backward-euler or bdf2); ``--[no-]sample-history``:
-``TimeStepOptions.sample_history``; both default to the case's (bdf2, on, since session 8:
-session 7's runs are ``--scheme backward-euler --no-sample-history``).
+step error of max d at fine meshes", and of benchmarks/RESULTS.md, "Case I: max d against
+mesh and time resolution", were made with these runs. ``--scheme``: the (T, phi) substeps'
+time discretization (``TimeStepOptions.substep_scheme``: backward-euler or bdf2);
+``--[no-]sample-history``: ``TimeStepOptions.sample_history``; both default to the case's
+(bdf2, on; ``--scheme backward-euler --no-sample-history`` is backward Euler with the
+history sampled at the step ends only).
 """
 
 from __future__ import annotations

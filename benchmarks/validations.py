@@ -95,13 +95,13 @@ CASE4_DESCRIPTION = (
 
 
 #: the reference of ``case4-full``: the summary of ``ngcryo run case4 --mesh-size 1.71e-5``
-#: (313,584 triangles, the paper's size; session 13, code at 575d51f, docs/cases.md)
+#: (313,584 triangles, the paper's size; code at 575d51f, docs/cases.md)
 CASE4_PAPER_SUMMARY = (Path(__file__).resolve().parents[1] / "docs" / "figures" / "cases"
                        / "case4_paper_summary.json")
 CASE4_FULL_DESCRIPTION = (
     "Case IV (kidney, paper 5.4) over the whole run (tau = 0.00712, 1.22 s) with the case's "
     "defaults: max d over the sample against the run at the paper's mesh size (313,584 "
-    "triangles, max d 0.50911, docs/figures/cases/case4_paper_summary.json, session 13 "
+    "triangles, max d 0.50911, docs/figures/cases/case4_paper_summary.json, "
     "without the step predictor); its steps come from the same damage-increment control, "
     "so the error is the mesh error plus the step-sequence error; --quick: maxh = L_R/20, "
     "L_R/40, L_R/80, else also L_R/160")

@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parent
 #: label -> (pardiso flags on, symmetric blocks on pardiso, mechanics first_step_growth on,
 #: mechanics step predictor on)
 CONFIGS = {
-    "session 4 solver (wrapper's pardiso defaults, sparsecholesky, monotone first step)":
+    "baseline solver (wrapper's pardiso defaults, sparsecholesky, monotone first step)":
         (False, False, False, False),
     "+ pardiso METIS, no refinement": (True, False, False, False),
     "+ symmetric blocks on pardiso": (True, True, False, False),
