@@ -90,12 +90,15 @@ def _min(a, b):
 
 
 def initial_phi(distance, L: float = L_R):
-    """phi_i = 1/2 [1 + tanh(gamma (d(X) - delta))], gamma = 80/L_R, delta = 0.02 L_R (eq. ic_c)."""
+    """phi_i = 1/2 [1 + tanh(gamma (d(X) - delta))], gamma = 80/L_R, delta = 0.02 L_R.
+
+    The paper's initial phase field of the representative cases (§5).
+    """
     return 0.5 * (1.0 + _tanh((80.0 / L) * (distance - 0.02 * L)))
 
 
 #: largest substep of the (T, phi) block [s], set by the front's time error: BDF2 at 0.04 s
-#: is closer to its converged front than backward Euler (the scheme up to session 8) was at
+#: is closer to its converged front than backward Euler is at
 #: 0.02 s, in T, phi, d and P22 alike, with 40 % fewer substeps (Case I 24^2 to tau = 0.1:
 #: d 0.25 % against 0.79 %, T 0.012 K against 0.020 K; benchmarks/RESULTS.md
 #: "case1-substep-front"). Backward Euler's Newton fails above ~0.02 s (non-convex
@@ -103,8 +106,8 @@ def initial_phi(distance, L: float = L_R):
 #: solve of effective length 2 h / 3.
 THERMAL_SUBSTEP = 0.04
 #: local-error tolerance of a (T, phi) substep beyond THERMAL_SUBSTEP (K, -), calibrated
-#: with backward Euler and 0.02 s substeps (since session 9 the estimate is BDF2's own, of
-#: the same local error): while a front runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
+#: with backward Euler and 0.02 s substeps (the estimate is now BDF2's own, of the same
+#: local error): while a front runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
 #: 8e-4-4e-3), so the substeps are those of THERMAL_SUBSTEP; once the sample is frozen
 #: through (T 3e-5 K, phi 6e-10 at 0.02 s) they grow to ~0.12 s (Case I 24^2, whole run:
 #: substeps 1,882 -> 1,288, max d equal to 1e-4 relative, T at the end 0.002 -> 0.084 K from the
@@ -116,7 +119,7 @@ DAMAGE_INCREMENT = 0.005
 #: damage history: at 100^2 (Case I to t = 3 s) max d is then 0.1831 in 117 steps, within
 #: 1.0 % of the time-converged 0.185, against 0.1669 (-9.8 %) in 106 steps with backward
 #: Euler sampled at the step ends only (docs/modelling-choices.md, "Time-step error of max
-#: d at fine meshes"; benchmarks/RESULTS.md, "Ad-hoc runs of session 8")
+#: d at fine meshes")
 SUBSTEP_SCHEME = "bdf2"
 SAMPLE_HISTORY = True
 #: the first mechanics/damage step as a fraction of dt: the step control's floor for a step
@@ -126,7 +129,7 @@ SAMPLE_HISTORY = True
 FIRST_STEP_FRACTION = CHANGE_CONTROL_FLOOR
 #: initial guess of a (T, phi) substep: quadratic extrapolation of the three levels BDF2's
 #: error control keeps (Case I 24^2 to 6 s: (T, phi) Newton iterations 773 -> 711, the same
-#: substeps; benchmarks/RESULTS.md "Ad-hoc runs of session 10")
+#: substeps)
 PREDICTOR_ORDER = 2
 #: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
 #: 5e-7 (relative) and 8e-6 K (Case I, 24^2, 1 s; benchmarks/RESULTS.md "case1-solver"),
@@ -145,8 +148,8 @@ CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
 #: covariant, ``monotonicity="correction"``): the residual test cut Case IV's fresh steps
 #: to 1/8 for ~10 iterations per step although the full step converges (Case IV L_R/40,
 #: 60 steps: mechanics iterations 1,102 -> 344, factorizations 501 -> 122, max d equal to
-#: 4e-9; Case I 24^2, 80 steps: every iterate the same; benchmarks/RESULTS.md "Ad-hoc
-#: runs of session 11")
+#: 4e-9; Case I 24^2, 80 steps: every iterate the same; docs/modelling-choices.md,
+#: "Nonlinear solvers")
 CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50,
                                             first_step_growth=10.0,
                                             monotonicity="correction")
@@ -154,8 +157,8 @@ CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its
 #: the estimated distance to the fixed point (``contraction_estimate``): the passes contract
 #: ~100x each (changes ~1e-1, 1e-3, 2e-6 at 200^2), so the third pass only confirmed the
 #: second (Case I 24^2 to 6 s: passes 472 -> 360, mechanics iterations 1,320 -> 1,128, wall
-#: -7 %, max d -0.4 % from a one-step-shorter step sequence; benchmarks/RESULTS.md "Ad-hoc
-#: runs of session 10"); a step where a crack runs unstably (Case IV) is accepted after 50
+#: -7 %, max d -0.4 % from a one-step-shorter step sequence; docs/modelling-choices.md,
+#: "Staggered loop of the cases"); a step where a crack runs unstably (Case IV) is accepted after 50
 #: passes and counted in summary.json as ``unconverged_steps`` (as in the SENT validation)
 CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True,
                                   contraction_estimate=True)
@@ -257,7 +260,7 @@ def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
 
 
 def freeze_thaw_protocol(T_m: float, period: float):
-    """Outer and inner boundary temperatures of eqs. (temperature_piecewise1/2)."""
+    """Outer and inner boundary temperatures of Case III's freeze-thaw cycle (paper §5.3)."""
     P = period
     outer = PiecewiseLinear((0, P / 4, P / 2, P), (T_m, 0.7 * T_m, T_m, T_m))
     inner = PiecewiseLinear((0, P / 2, 3 * P / 4, P), (T_m, T_m, 1.2 * T_m, 1.2 * T_m))

@@ -1,4 +1,4 @@
-"""Command line: ``ngcryo run CASE``, ``ngcryo validate NAME``, ``ngcryo list``, ``ngcryo --version``.
+"""Command line: ``ngcryo run CASE``, ``validate NAME``, ``study FILE``, ``list``, ``--version``.
 
 Exit status 2 with a one-line message for bad input (argparse and ValueError), 1 for a run
 that stopped (SimulationError), 128 + the signal number for a run stopped by SIGINT (130) or

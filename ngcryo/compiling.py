@@ -2,9 +2,9 @@
 
 ``"none"``: as built; ``"fast"``: NGSolve's ``Compile()`` (4-5x faster assembly than none);
 ``"real"``: ``Compile(realcompile=True)``, C++ through the system compiler (another
-1.2-1.8x on the (T, phi) residual and tangent, 1.0-1.6x on mechanics at 100^2, 1.9x on
-psi_0 at the quadrature points of Case III's paper mesh; benchmarks/RESULTS.md,
-"compile-modes" and "Ad-hoc runs of session 10"), for 1-3 min of g++ per process. If the
+1.2-1.8x on the (T, phi) residual and tangent, 1.0-1.6x on mechanics at 100^2,
+benchmarks/RESULTS.md "compile-modes"; 1.9x on psi_0 at the quadrature points of Case III's
+paper mesh), for 1-3 min of g++ per process. If the
 C++ build fails (no compiler), the function falls back to ``"fast"`` with a warning.
 """
 

@@ -3,7 +3,7 @@
 Every physical constant is checked when the object is built, so bad input fails with a
 message naming the parameter, its value and what is allowed, before any assembly.
 
-Presets (paper ``JMPS_cryo_2025``):
+Presets (Saeedi, Devireddy & Kothari, J. Mech. Phys. Solids (2026), arXiv:2511.15500):
 
 * :func:`solidification_validation` -- Table "Parameters for Solidification Validation
   Problem" (paper §4.3).
@@ -93,7 +93,7 @@ class _Validated:
 
 @dataclass(frozen=True)
 class ThermalParameters(_Validated):
-    """Heat conduction with latent heat (paper eq. temp_evol).
+    """Heat conduction with latent heat (the paper's heat equation).
 
     Attributes:
         C_v: volumetric heat capacity [J/(m^3 K)].
@@ -121,7 +121,7 @@ class ThermalParameters(_Validated):
 
 @dataclass(frozen=True)
 class FreezingParameters(_Validated):
-    """Allen--Cahn freezing phase field (paper §3.3, eq. phi_evol).
+    """Allen--Cahn freezing phase field (paper §3.3, the phase-field evolution equation).
 
     Attributes:
         M: mobility [m^3/(J s)].
@@ -180,7 +180,7 @@ class ElasticParameters(_Validated):
 
 @dataclass(frozen=True)
 class DamageParameters(_Validated):
-    """AT2 phase-field damage (paper §3.2, eq. history_var).
+    """AT2 phase-field damage (paper §3.2, the history variable).
 
     Attributes:
         G_c: critical energy release rate [N/m = J/m^2].

@@ -261,7 +261,7 @@ class Scene:
         T_reference: temperature used when the thermal field is inactive (default T_m).
         mechanics_formulation: ``"mixed"`` (u--p Taylor--Hood) or ``"displacement"``.
         displacement_order: polynomial order of u.
-        thermoelastic: include the thermo-elastic heating terms of eq. temp_evol.
+        thermoelastic: include the thermo-elastic heating terms of the paper's heat equation.
         bounds_tol: how far phi and d may leave [0, 1] before a step counts as failed.
         lazy: field -> {symbol: threshold}: re-solve that field's block only when one of
             the listed symbols (read from other blocks) changed by more than its threshold

@@ -1,7 +1,7 @@
 """Damped Newton for one block, with Dirichlet lifting, NaN-safe backtracking and a report.
 
 The tangent comes from NGSolve (``AssembleLinearization`` of a ``Variation`` energy or of a
-residual form); nothing here knows the physics. Conventions (NGSOLVE-NOTES):
+residual form); nothing here knows the physics. Conventions:
 
 * Dirichlet data are imposed by *lifting*: the first correction carries the Dirichlet
   increment on the boundary dofs and the tangent's response to it in the interior, so that a

@@ -15,8 +15,8 @@ increment the way a single-pass scheme does.
 Reaction: the discrete top reaction per unit thickness [N/m], reported in kN for Miehe's
 1 mm thickness (F[kN] = R[N/m] * 1e-3 m / 1e3).
 
-Reference: ``shared/data/miehe2010_sent_tension.csv`` (digitized Miehe et al. 2010 curve,
-peak 0.701 kN at U = 0.00555 mm).
+Reference: ``ngcryo/validation/data/miehe2010_sent_tension.csv`` (package data; the
+digitized Miehe et al. 2010 curve, peak 0.701 kN at U = 0.00555 mm).
 """
 
 from __future__ import annotations

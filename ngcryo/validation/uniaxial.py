@@ -1,4 +1,4 @@
-"""Uniaxial plane-strain loading of a neo-Hookean square (paper §4.2, eqs. P11/P22).
+"""Uniaxial plane-strain loading of a neo-Hookean square (paper §4.2, its P11 and P22).
 
 Unit square (side ``side``), u_2 = 0 on the bottom, u_2 = (lambda_2 - 1) side on the top,
 the bottom-left corner pinned in X_1 (translation), left and right edges traction-free.
