@@ -232,23 +232,30 @@ CLI_TOL = 2e-6
 
 
 def _compare_runs(a, b, tol=1e-7):
-    """Same summary (but wall times and solver counters), same profiles.csv, same VTK file
-    list, same final fields (relative to each field's max)."""
+    """Same summary (but wall times and solver counters), same profiles.csv and series.csv
+    (one row per step: none lost or repeated by a resume), same VTK file list, same final
+    fields (relative to each field's max)."""
     sa, sb = (json.loads((Path(o) / "summary.json").read_text()) for o in (a, b))
     skip = {"wall_time", "step_wall", "block_wall", "newton_iterations", "factorizations",
             "block_factorizations"}
+    series = {"crack_energy", "elastic_energy", "frozen_fraction", "damaged_fraction"}
     for key in sa:
         if key in skip:
             continue
         if isinstance(sa[key], float):
             assert sb[key] == pytest.approx(sa[key], rel=tol, abs=1e-12), key
+        elif key in series:  # {"end", "peak", "peak_time"} of series.csv
+            assert sb[key] == pytest.approx(sa[key], rel=tol, abs=1e-12), key
         else:
             assert sb[key] == sa[key], key
-    pa, pb = _read_csv(Path(a) / "profiles.csv"), _read_csv(Path(b) / "profiles.csv")
-    assert list(pa) == list(pb)
-    for key in pa:
-        scale = max(np.nanmax(np.abs(pa[key])), 1e-300)
-        assert np.allclose(pa[key], pb[key], rtol=0, atol=tol * scale, equal_nan=True), key
+    for name in ("profiles.csv", "series.csv"):
+        pa, pb = _read_csv(Path(a) / name), _read_csv(Path(b) / name)
+        assert list(pa) == list(pb), name
+        assert all(len(pa[key]) == len(pb[key]) for key in pa), name
+        for key in pa:
+            scale = max(np.nanmax(np.abs(pa[key])), 1e-300)
+            assert np.allclose(pa[key], pb[key], rtol=0, atol=tol * scale,
+                               equal_nan=True), (name, key)
     assert (Path(a) / "vtk" / "fields.pvd").read_text() == (
         Path(b) / "vtk" / "fields.pvd").read_text()
     fa, fb = _state_arrays(a), _state_arrays(b)
