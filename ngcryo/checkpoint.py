@@ -143,6 +143,7 @@ def fingerprint(sim) -> dict:
         "physics": list(sim.fields),
         "groups": [list(g) for g in s.resolved_groups()],
         "mechanics_formulation": s.mechanics_formulation,
+        "history_energy": s.history_energy,
         "displacement_order": int(s.displacement_order),
         "material": _plain(s.material),
         "end_time": float(s.end_time), "dt": float(s.dt),

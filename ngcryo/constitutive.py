@@ -29,6 +29,7 @@ __all__ = [
     "degraded_energy",
     "linear_elastic_energy",
     "elastic_energy",
+    "pressure_history_energy",
     "entropy",
 ]
 
@@ -176,6 +177,27 @@ def elastic_energy(grad_u, eps_T, elastic: ElasticParameters, pressure=None):
         return linear_elastic_energy(grad_u, eps_T, elastic)
     F = Id(grad_u.dims[0]) + grad_u
     return neo_hooke_energy(F, eps_T, elastic, pressure)
+
+
+def pressure_history_energy(grad_u, eps_T, pressure, d, elastic: ElasticParameters,
+                            damage: DamageParameters):
+    """psi_0 of the mixed u--p formulation, its volumetric part taken from the pressure.
+
+    psi_0 = mu/2 (Ibar_1^e - 3) + p^2 / (2 K g_v^2), with g_v = 1 for
+    ``damage.compression == "degraded"`` (p = K ln J^e at the stationary point of the
+    perturbed Lagrangian) and g_v of :func:`volumetric_degradation` for ``"intact"`` (there
+    p = g_v K ln J^e). At the exact solution this is the paper's psi_0 = mu/2 (Ibar_1^e - 3)
+    + K/2 (ln J^e)^2 (§3.1, eq. history_var drives damage with it). Discretely it differs:
+    K/2 (ln J^e)^2 evaluated pointwise from the P2 displacement carries the pointwise error
+    of J^e times K = 1000 mu wherever the eigenstrain varies within a cell (the freezing
+    front, the initial frozen strip, the thermal layer), while the P1 pressure is the
+    variable the mixed method makes stable and convergent (docs/accuracy.md).
+    """
+    F = Id(grad_u.dims[0]) + grad_u
+    isochoric, _, _ = neo_hooke_parts(F, eps_T, elastic)
+    g_v = 1.0 if damage.compression == "degraded" else volumetric_degradation(d, pressure,
+                                                                               damage)
+    return isochoric + pressure**2 / (2.0 * elastic.K * g_v**2)
 
 
 def entropy(phi, thermal: ThermalParameters, thermoelastic: CoefficientFunction | None = None):

@@ -260,6 +260,11 @@ class Scene:
         groups: staggered grouping of fields; default the paper's (``PAPER_GROUPS``).
         T_reference: temperature used when the thermal field is inactive (default T_m).
         mechanics_formulation: ``"mixed"`` (u--p Taylor--Hood) or ``"displacement"``.
+        history_energy: how the damage-driving psi_0 is evaluated in the mixed formulation:
+            ``"pressure"`` (default: volumetric part p^2/(2K) from the discrete pressure,
+            whose limit does not depend on the mesh) or ``"displacement"`` (K/2 (ln J^e)^2
+            pointwise from u, which is mesh-dependent where the eigenstrain varies within a
+            cell; docs/accuracy.md).
         displacement_order: polynomial order of u.
         thermoelastic: include the thermo-elastic heating terms of the paper's heat equation.
         bounds_tol: how far phi and d may leave [0, 1] before a step counts as failed.
@@ -301,6 +306,7 @@ class Scene:
     groups: Sequence[Sequence[str]] | None = None
     T_reference: float | None = None
     mechanics_formulation: str = "mixed"
+    history_energy: str = "pressure"
     displacement_order: int = 2
     thermoelastic: bool = False
     bounds_tol: float = 0.05
@@ -387,6 +393,10 @@ class Scene:
                 "mixed", "displacement"):
             raise ValueError(f"Scene.mechanics_formulation = {self.mechanics_formulation!r}: "
                              "must be 'mixed' or 'displacement'")
+        if not isinstance(self.history_energy, str) or self.history_energy not in (
+                "pressure", "displacement"):
+            raise ValueError(f"Scene.history_energy = {self.history_energy!r}: must be "
+                             "'pressure' or 'displacement'")
         if not _integer(self.displacement_order) or self.displacement_order < 1 or (
                 self.mechanics_formulation == "mixed" and self.displacement_order < 2):
             raise ValueError(f"Scene.displacement_order = {self.displacement_order!r}: must "

@@ -136,7 +136,8 @@ class Simulation:
             regions = ["|".join(bc.region for bc in s.displacement if bc.component == k)
                        for k in range(dim)]
             fields["mechanics"] = MechanicsField(dim, s.displacement_order,
-                                                 s.mechanics_formulation, tuple(regions))
+                                                 s.mechanics_formulation, tuple(regions),
+                                                 history_energy=s.history_energy)
         if "damage" in s.physics:
             fields["damage"] = DamageField(history_order=2 * s.displacement_order)
         return fields

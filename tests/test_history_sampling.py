@@ -3,6 +3,11 @@
 Truths: H is a maximum over time, so taking psi_0 at more instants of the same steps can
 only raise it, pointwise, and d with it; a step of one substep has no inner instant, so it
 is left exactly as without sampling; the sampling leaves the fields as they were.
+
+The scenes evaluate psi_0 pointwise from the displacement (``history_energy =
+"displacement"``), which depends on (T, phi) inside a step; the default pressure evaluation
+reads (T, phi) only through u and p, linear in time within a step, so its samples rarely
+raise H.
 """
 
 from __future__ import annotations
@@ -25,8 +30,10 @@ from benchmarks.solver_options import fixed_steps  # noqa: E402
 
 def _fixed(dt, substep, sample, n=8, end=0.2, per_substep=1):
     scene = fixed_steps(case1(n=n, dt=dt, end_time=end).scene, substep, rtol=1e-8)
-    return dataclasses.replace(scene, time_step=dataclasses.replace(
-        scene.time_step, sample_history=sample, samples_per_substep=per_substep))
+    return dataclasses.replace(scene, history_energy="displacement",
+                               time_step=dataclasses.replace(
+                                   scene.time_step, sample_history=sample,
+                                   samples_per_substep=per_substep))
 
 
 def _run(scene):

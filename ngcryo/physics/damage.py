@@ -77,20 +77,22 @@ class DamageField(Field):
 
         ``samples``: [(theta, {symbol: values})] of states inside the step, at the fraction
         theta of it (the (T, phi) substep ends, ``TimeStepOptions.sample_history``): psi_0
-        is also taken there, with those values and u = u_old + theta (u - u_old), the
-        displacement linear in time between the step's mechanics solutions; the fields are
-        restored afterwards."""
+        is also taken there, with those values and u = u_old + theta (u - u_old) (and the
+        pressure p alike), the mechanics linear in time between the step's solutions; the
+        fields are restored afterwards."""
         work = GridFunction(self._irs)
         work.Interpolate(psi0)
         peak = work.vec.FV().NumPy().copy()
         if samples:
-            current = {s: store.gf[s].vec.FV().NumPy().copy() for s in ("u", *samples[0][1])}
-            u_old = store.gf_old["u"].vec.FV().NumPy()
+            mech = [s for s in ("u", "p") if s in store.gf]  # linear in time in a step
+            current = {s: store.gf[s].vec.FV().NumPy().copy() for s in (*mech, *samples[0][1])}
+            old = {s: store.gf_old[s].vec.FV().NumPy() for s in mech}
             try:
                 for theta, values in samples:
                     for s, v in values.items():
                         store.gf[s].vec.FV().NumPy()[:] = v
-                    store.gf["u"].vec.FV().NumPy()[:] = u_old + theta * (current["u"] - u_old)
+                    for s in mech:
+                        store.gf[s].vec.FV().NumPy()[:] = old[s] + theta * (current[s] - old[s])
                     work.Interpolate(psi0)
                     np.maximum(peak, work.vec.FV().NumPy(), out=peak)
             finally:

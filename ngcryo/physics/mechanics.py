@@ -19,11 +19,14 @@ from __future__ import annotations
 from ngsolve import H1, CoefficientFunction, Det, Id, VectorH1, log
 
 from ..constitutive import (degradation, degraded_energy, elastic_energy,
-                            expansion_coefficient, transformation_strain,
-                            volumetric_degradation)
+                            expansion_coefficient, pressure_history_energy,
+                            transformation_strain, volumetric_degradation)
 from .base import Context, Field, State
 
-__all__ = ["MechanicsField"]
+__all__ = ["MechanicsField", "HISTORY_ENERGIES"]
+
+#: evaluations of the damage-driving psi_0 in the mixed formulation (MechanicsField)
+HISTORY_ENERGIES = ("pressure", "displacement")
 
 
 class MechanicsField(Field):
@@ -35,18 +38,27 @@ class MechanicsField(Field):
         dirichlet: region regex per displacement component, e.g. ``("", "bottom|top")``
             fixes u_2 on bottom and top only.
         dim: spatial dimension of the mesh.
+        history_energy: how psi_0, the energy that drives damage, is evaluated in the mixed
+            formulation: ``"pressure"`` (default; its volumetric part p^2/(2K) from the
+            discrete pressure, see ``constitutive.pressure_history_energy``) or
+            ``"displacement"`` (K/2 (ln J^e)^2 pointwise from u). The displacement
+            formulation and the linear model always use the displacement.
     """
 
     name = "mechanics"
 
     def __init__(self, dim: int = 2, order: int = 2, formulation: str = "mixed",
-                 dirichlet: tuple[str, ...] | None = None):
+                 dirichlet: tuple[str, ...] | None = None, history_energy: str = "pressure"):
         if formulation not in ("mixed", "displacement"):
             raise ValueError(f"MechanicsField.formulation = {formulation!r}: "
                              "must be 'mixed' or 'displacement'")
         if formulation == "mixed" and order < 2:
             raise ValueError(f"MechanicsField.order = {order}: the mixed (Taylor-Hood) "
                              "formulation needs order >= 2")
+        if history_energy not in HISTORY_ENERGIES:
+            raise ValueError(f"MechanicsField.history_energy = {history_energy!r}: must be "
+                             f"one of {HISTORY_ENERGIES}")
+        self.history_energy = history_energy
         self.dim = dim
         self.order = order
         self.formulation = formulation
@@ -71,8 +83,14 @@ class MechanicsField(Field):
         return state["p"] if self.formulation == "mixed" else None
 
     def undegraded_energy(self, state: State, ctx: Context, grad_u=None):
-        """psi_0: the energy that drives damage (history variable, paper eq. history_var)."""
+        """psi_0: the energy that drives damage (history variable, paper eq. history_var),
+        evaluated as ``history_energy`` says."""
         grad_u = state.grad("u") if grad_u is None else grad_u
+        el = ctx.material.elastic
+        if (self.formulation == "mixed" and self.history_energy == "pressure"
+                and el.model != "linear"):
+            return pressure_history_energy(grad_u, self.eigenstrain(state, ctx), state["p"],
+                                           state["d"], el, ctx.material.damage)
         return elastic_energy(grad_u, self.eigenstrain(state, ctx), ctx.material.elastic)
 
     def stored_energy(self, state: State, ctx: Context, grad_u=None):
