@@ -88,19 +88,35 @@ class RunInterrupted(RuntimeError):
 
 
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
-              substep=None, damage_increment=None) -> Case:
+              substep=None, damage_increment=None, refine: int = 0) -> Case:
     """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
-    resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`)."""
+    resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
+
+    ``refine = K`` splits every cell K times (h / 2^K, grading kept) and halves the two step
+    controls K times with it: the largest (T, phi) substep and the damage increment per
+    step (the given ones, or the case's defaults), so that space and time are refined
+    together (``ngcryo converge``)."""
     if name not in CASES:
         raise ValueError(f"case {name!r}: allowed {sorted(CASES)}")
+    if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 6:
+        raise ValueError(f"refine = {refine!r}: must be an int in [0, 6] (cells split "
+                         "2^refine times per direction)")
     kw = dict(overrides or {})
+    if refine:
+        kw["refine"] = refine
     if mesh_size is not None:
         kw["n" if name in ("case1", "case2") else "maxh"] = mesh_size
     if dt is not None:
         kw["dt"] = dt
     if end_time is not None:
         kw["end_time"] = end_time
-    return with_time_resolution(CASES[name](**kw), substep, damage_increment)
+    case = with_time_resolution(CASES[name](**kw), substep, damage_increment)
+    if refine:
+        scale = 0.5 ** refine
+        scene = case.scene
+        with_time_resolution(case, substep=scene.substep * scale,
+                             damage_increment=scene.time_step.target_change["d"] * scale)
+    return case
 
 
 # -- helpers ---------------------------------------------------------------------------------

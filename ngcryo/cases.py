@@ -29,7 +29,8 @@ from typing import Callable, Sequence
 import numpy as np
 from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
 
-from .geometry import kidney_curve, kidney_mesh, square_annulus_mesh, square_mesh
+from .geometry import (kidney_curve, kidney_mesh, refine_uniformly, square_annulus_mesh,
+                       square_mesh)
 from .parameters import representative_cases
 from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions, _finite
 from .simulation import CHANGE_CONTROL_FLOOR
@@ -216,10 +217,10 @@ def with_time_resolution(case: Case, substep: float | None = None,
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
-                 boundary_temperature=None) -> Case:
+                 boundary_temperature=None, refine=0) -> Case:
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
-    mesh = square_mesh(L_R, n=n)
+    mesh = refine_uniformly(square_mesh(L_R, n=n), refine)
     dist = _min(_min(x, L_R - x), _min(y, L_R - y))
     end = end_time if end_time is not None else 34.2
     instants = (0.0, 0.1 * t_R, 0.2 * t_R)
@@ -233,8 +234,12 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
 
 
 def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, **overrides) -> Case:
+          boundary_temperature=None, refine: int = 0, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
+
+    ``refine``: split every cell that many times (h / 2^refine; every case builder takes it,
+    see :func:`ngcryo.geometry.refine_uniformly`; the step controls are scaled with it by
+    :func:`ngcryo.case_runner.make_case`).
 
     ``boundary_temperature`` [K] replaces the paper's constant T = 193 K on the whole
     boundary: a number or a callable of time, e.g. a linear cooling ramp 273 K -> 193 K at
@@ -242,19 +247,19 @@ def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
     """
     pins = (Pin((L_R / 2, L_R / 2), (0, 1)), Pin((L_R, L_R / 2), (1,)))
     c = _square_case("case1", n, dt, end_time, overrides, pins=pins,
-                     boundary_temperature=boundary_temperature)
+                     boundary_temperature=boundary_temperature, refine=refine)
     c.description = "unconstrained freezing of a square sample"
     return c
 
 
 def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, **overrides) -> Case:
+          boundary_temperature=None, refine: int = 0, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
     ``boundary_temperature`` as in :func:`case1`."""
     disp = (DisplacementBC("bottom", 1, 0.0), DisplacementBC("top", 1, 0.02 * L_R))
     c = _square_case("case2", n, dt, end_time, overrides, displacement=disp,
                      pins=(Pin((L_R / 2, 0.0), (0,)),),
-                     boundary_temperature=boundary_temperature)
+                     boundary_temperature=boundary_temperature, refine=refine)
     c.description = "constrained freezing of a square sample"
     return c
 
@@ -268,13 +273,14 @@ def freeze_thaw_protocol(T_m: float, period: float):
 
 
 def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
-          period: float = 8.55, **overrides) -> Case:
+          period: float = 8.55, refine: int = 0, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m."""
     overrides = {"beta": 8e-3, **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     inner_side = L_R / 2
-    mesh = square_annulus_mesh(L_R, inner_side=inner_side, maxh=maxh)
+    mesh = refine_uniformly(square_annulus_mesh(L_R, inner_side=inner_side, maxh=maxh),
+                            refine)
     box = IfPos(IfPos(x, x, -x) - IfPos(y, y, -y), IfPos(x, x, -x), IfPos(y, y, -y))
     dist = _min(L_R / 2 - box, box - inner_side / 2)
     outer, inner = freeze_thaw_protocol(material.thermal.T_m, period)
@@ -311,7 +317,7 @@ def _boundary_distance(mesh, side: float):
 
 
 def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
-          **overrides) -> Case:
+          refine: int = 0, **overrides) -> Case:
     """Case IV (§5.4): kidney-like shape, T = 193 K and u = 0 on the whole boundary;
     G_c = 1 N/m, mu = 1 kPa (K = 1 MPa), beta = 8e-3 J/m, end tau = 0.00712 (~1.22 s).
 
@@ -326,7 +332,7 @@ def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
     overrides = {"G_c": 1.0, "mu": 1e3, "beta": 8e-3, "compression": "intact", **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
-    mesh = kidney_mesh(L_R, maxh=maxh)
+    mesh = refine_uniformly(kidney_mesh(L_R, maxh=maxh), refine, curve_order=2)
     dist = _boundary_distance(mesh, L_R)
     end = end_time if end_time is not None else 0.00712 * t_R
     instants = (0.0, 0.00356 * t_R, 0.00712 * t_R)

@@ -38,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="wanted largest change of d per step (default 0.005)")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override, e.g. --set G_c=1.0 (repeatable)")
+    r.add_argument("--refine", type=int, default=0, metavar="K",
+                   help="split every cell K times (h / 2^K) and halve the substep cap and "
+                        "the damage increment K times with it (default 0)")
     r.add_argument("--overwrite", action="store_true",
                    help="remove an earlier run's outputs in --out first")
     r.add_argument("--resume", default=None, metavar="DIR",
@@ -50,6 +53,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="checkpoint every S seconds of wall time (default 300; 0: never)")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a bar on a terminal only)")
+    c = sub.add_parser("converge", help="run a case at refine = 0 .. LEVELS-1 and estimate "
+                       "the discretization error of max d and Gamma (docs/accuracy.md)")
+    c.add_argument("case", choices=["case1", "case2", "case3", "case4"])
+    c.add_argument("--levels", type=int, default=3, help="refinement levels (default 3)")
+    c.add_argument("--end-time", type=float, default=None, help="end time [s]")
+    c.add_argument("--mesh-size", type=float, default=None,
+                   help="level-0 cells per side (case1/2) or maxh [m] (case3/4)")
+    c.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                   help="material parameter override (repeatable)")
+    c.add_argument("--out", default=None, help="folder (default results/CASE-converge)")
+    c.add_argument("--resume", action="store_true",
+                   help="keep the levels already complete in --out; resume a killed one")
     v = sub.add_parser("validate", help="run one of the paper's validations (§4)")
     v.add_argument("name", choices=["stefan", "uniaxial", "sent", "all"])
     v.add_argument("--full", action="store_true", help="full size (see docs/validation.md)")
@@ -82,6 +97,8 @@ def main(argv=None) -> int:
             return _run(args)
         if args.command == "study":
             return _study(args)
+        if args.command == "converge":
+            return _converge(args)
         names = list(VALIDATIONS) if args.name == "all" else [args.name]
         for name in names:
             summary = run_validation(name, args.out, args.full)
@@ -114,7 +131,7 @@ def _resumed_options(args, given: dict) -> dict:
                          f"{stored.get('case')!r}, not {args.case!r}")
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
                       ("substep", "--substep"), ("damage_increment", "--damage-increment"),
-                      ("set", "--set")):
+                      ("refine", "--refine"), ("set", "--set")):
         value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
@@ -123,11 +140,10 @@ def _resumed_options(args, given: dict) -> dict:
     return stored
 
 
-def _run(args) -> int:
-    from .case_runner import RunInterrupted, make_case, run_case
-
+def _overrides(items) -> dict:
+    """``--set PARAM=VALUE`` items as a dict (numbers as float)."""
     overrides = {}
-    for item in args.set:
+    for item in items:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or not key:
@@ -138,16 +154,40 @@ def _run(args) -> int:
             overrides[key] = float(value)
         except ValueError:  # e.g. model=linear; a number parameter refuses it by name
             overrides[key] = value.strip()
+    return overrides
+
+
+def _mesh_size(args):
+    """``--mesh-size``: cells per side (int) for case1/2, maxh [m] for case3/4, or None."""
     size = args.mesh_size
-    if size is not None:
-        if args.case in ("case1", "case2"):
-            if not (math.isfinite(size) and size >= 1 and size == int(size)):
-                raise ValueError(f"--mesh-size {size!r}: {args.case} needs a whole number of "
-                                 "cells per side >= 1")
-            size = int(size)
-        elif not (math.isfinite(size) and size > 0):
-            raise ValueError(f"--mesh-size {size!r}: {args.case} needs the element size maxh "
-                             "[m], a finite number > 0")
+    if size is None:
+        return None
+    if args.case in ("case1", "case2"):
+        if not (math.isfinite(size) and size >= 1 and size == int(size)):
+            raise ValueError(f"--mesh-size {size!r}: {args.case} needs a whole number of "
+                             "cells per side >= 1")
+        return int(size)
+    if not (math.isfinite(size) and size > 0):
+        raise ValueError(f"--mesh-size {size!r}: {args.case} needs the element size maxh "
+                         "[m], a finite number > 0")
+    return size
+
+
+def _converge(args) -> int:
+    """``ngcryo converge CASE``: the table on stdout, convergence.json in --out."""
+    from .convergence import converge, format_table
+
+    result = converge(args.case, args.levels, args.end_time, args.out, _mesh_size(args),
+                      _overrides(args.set), progress=False, resume=args.resume)
+    print(format_table(result))
+    return 0
+
+
+def _run(args) -> int:
+    from .case_runner import RunInterrupted, make_case, run_case
+
+    overrides = _overrides(args.set)
+    size = _mesh_size(args)
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
     if args.checkpoint_wall is not None and not args.checkpoint_wall >= 0:
@@ -158,13 +198,16 @@ def _run(args) -> int:
     for key in ("substep", "damage_increment"):  # only when given: older checkpoints agree
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
+    if args.refine:
+        options["refine"] = args.refine
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
     else:
         out = args.out or f"results/{args.case}"
     case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
-                     options["set"], options.get("substep"), options.get("damage_increment"))
+                     options["set"], options.get("substep"), options.get("damage_increment"),
+                     options.get("refine", 0))
     wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

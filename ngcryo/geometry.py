@@ -338,6 +338,21 @@ def kidney_mesh(side, maxh=None, curve_order=2):
     return mesh
 
 
+def refine_uniformly(mesh, times: int, curve_order: int | None = None):
+    """Split every cell of ``mesh`` ``times`` times, in place (NGSolve ``Mesh.Refine``):
+    h / 2^times, the grading and the boundary names kept; new boundary points lie on the
+    geometry where the mesh has one. ``curve_order`` re-curves the boundary afterwards
+    (a curved mesh loses its curvature in the split). Returns ``mesh``."""
+    if not isinstance(times, (int, np.integer)) or isinstance(times, bool) or times < 0:
+        raise ValueError(f"refine = {times!r}: must be an int >= 0 (cells split 2^refine "
+                         "times per direction)")
+    for _ in range(int(times)):
+        mesh.Refine()
+    if times and curve_order and curve_order > 1:
+        mesh.Curve(int(curve_order))
+    return mesh
+
+
 # --------------------------------------------------------------------------- gmsh
 _CELLS_2D = ("triangle", "quad", "triangle6", "quad8", "quad9")
 _CELLS_1D = ("line", "line3")

@@ -1,0 +1,169 @@
+"""Discretization error of a case's answer: a refinement sequence and its Richardson estimate.
+
+``converge(name, levels)`` runs a case at ``refine = 0, 1, ..., levels - 1``: every cell
+split that many times (h / 2^k, grading kept) and the two step controls (largest (T, phi)
+substep, damage increment per step) halved with it, so that space and time are refined
+together. For each quantity q (max d and the crack surface energy Gamma at the end, and the
+line profile of d at the case's instants) it reports the successive differences, the
+observed order
+
+    p = log2(|q_{k-1} - q_{k-2}| / |q_k - q_{k-1}|)
+
+of the last three levels, and the Richardson estimate of the limit q_inf = q_k + (q_k -
+q_{k-1}) / (2^p - 1), with each level's estimated error |q_j - q_inf|. Where the sequence is
+not (yet) asymptotic -- the differences do not shrink, change sign, or p is outside
+(0.5, 4) -- no order is claimed and the error of the finest level is bounded by the last
+difference instead (``reliable: false``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["richardson", "converge", "format_table"]
+
+#: observed orders outside this range are not trusted as asymptotic
+ORDER_RANGE = (0.5, 4.0)
+
+
+def richardson(values, ratio: float = 2.0) -> dict:
+    """Observed order and Richardson limit of a sequence refined by ``ratio`` per level.
+
+    ``values``: the quantity from coarse to fine (at least two). Returns ``{"order",
+    "limit", "errors", "reliable"}``; ``errors[j]`` estimates |values[j] - limit|.
+    """
+    q = [float(v) for v in values]
+    if len(q) < 2:
+        raise ValueError(f"richardson: values = {values!r}: need at least two levels")
+    last = q[-1] - q[-2]
+    order = None
+    reliable = False
+    limit = q[-1]
+    if len(q) >= 3:
+        prev = q[-2] - q[-3]
+        if prev != 0.0 and last != 0.0 and prev * last > 0 and abs(last) < abs(prev):
+            p = math.log(abs(prev) / abs(last)) / math.log(ratio)
+            if ORDER_RANGE[0] < p < ORDER_RANGE[1]:
+                order, reliable = p, True
+                limit = q[-1] + last / (ratio**p - 1.0)
+    if not reliable:  # no asymptotic claim: the last difference bounds the finest error
+        errors = [abs(v - q[-1]) for v in q[:-1]] + [abs(last)]
+    else:
+        errors = [abs(v - limit) for v in q]
+    return {"order": order, "limit": limit, "errors": errors, "reliable": reliable}
+
+
+def _profiles(path: Path) -> dict:
+    """{time: (s, d)} of a run's profiles.csv."""
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    names = lines[0].split(",")
+    data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    cols = {n: data[:, i] for i, n in enumerate(names)}
+    out = {}
+    for t in np.unique(cols["time"]):
+        sel = cols["time"] == t
+        out[float(t)] = (cols["s"][sel], cols["d"][sel])
+    return out
+
+
+def _profile_errors(levels: list[dict]) -> dict:
+    """Per instant: max-norm difference of each level's d profile from the finest level's,
+    and of successive levels, with the observed order."""
+    finest = levels[-1]["profiles"]
+    out = {}
+    for t, (s_f, d_f) in finest.items():
+        diffs = []
+        for lev in levels:
+            s, d = lev["profiles"].get(t, (None, None))
+            if s is None:
+                break
+            diffs.append(np.interp(s_f, s, d))
+        if len(diffs) != len(levels):
+            continue
+        successive = [float(np.max(np.abs(b - a))) for a, b in zip(diffs[:-1], diffs[1:])]
+        order = None
+        if len(successive) >= 2 and successive[-1] > 0 and successive[-2] > successive[-1]:
+            order = math.log2(successive[-2] / successive[-1])
+        out[f"{t:.6g}"] = {"max_d": [float(np.max(v)) for v in diffs],
+                           "successive_max_diff": successive, "order": order}
+    return out
+
+
+def converge(name: str, levels: int = 3, end_time: float | None = None, out=None,
+             mesh_size=None, overrides: dict | None = None, progress: bool | None = False,
+             resume: bool = False) -> dict:
+    """Run ``name`` at ``refine = 0 .. levels - 1`` and estimate the error of each level.
+
+    Writes ``out/level<k>/`` (the run folders) and ``out/convergence.json``; returns the
+    same dict. ``resume``: levels whose run folder holds a complete summary are read, not
+    run again (the levels are independent runs; a killed one resumes from its checkpoint).
+    """
+    from .case_runner import make_case, run_case
+
+    if not isinstance(levels, int) or isinstance(levels, bool) or not 2 <= levels <= 6:
+        raise ValueError(f"levels = {levels!r}: must be an int in [2, 6]")
+    out = Path(out or f"results/{name}-converge")
+    rows = []
+    for k in range(levels):
+        case = make_case(name, mesh_size, None, end_time, overrides, refine=k)
+        folder = out / f"level{k}"
+        summary_path = folder / "summary.json"
+        if resume and summary_path.exists():
+            summary = json.loads(summary_path.read_text())
+            end = case.scene.end_time
+            done = abs(float(summary.get("time", -1.0)) - end) <= 1e-9 * end
+        else:
+            done = False
+        if not done:
+            has_checkpoint = (folder / "checkpoint").exists()
+            summary = run_case(case, folder, overwrite=not (resume and has_checkpoint),
+                               resume=resume and has_checkpoint, progress=progress)
+        crack = summary.get("crack_energy")
+        rows.append({"refine": k, "cells": int(case.scene.mesh.ne),
+                     "substep": case.scene.substep,
+                     "damage_increment": case.scene.time_step.target_change.get("d"),
+                     "steps": summary.get("steps"), "wall": summary.get("wall_time"),
+                     "d_max": summary.get("d_max"),
+                     "crack_energy": crack.get("end") if isinstance(crack, dict) else None,
+                     "profiles": _profiles(folder / "profiles.csv")})
+    result = {"case": name, "end_time": end_time, "mesh_size": mesh_size,
+              "overrides": dict(overrides or {}),
+              "levels": [{k: v for k, v in r.items() if k != "profiles"} for r in rows]}
+    for q in ("d_max", "crack_energy"):
+        values = [r[q] for r in rows]
+        if all(v is not None for v in values):
+            result[q] = richardson(values)
+    result["profiles"] = _profile_errors(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "convergence.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def format_table(result: dict) -> str:
+    """The convergence table of :func:`converge` as Markdown."""
+    lines = ["| refine | cells | substep [s] | d increment | steps | wall [s] | max d | "
+             "est. error | Gamma | est. error |", "|" + "---|" * 10]
+    est = {q: result.get(q, {}).get("errors") for q in ("d_max", "crack_energy")}
+    for k, lev in enumerate(result["levels"]):
+        cells = []
+        for q in ("d_max", "crack_energy"):
+            v, e = lev.get(q), est[q][k] if est[q] else None
+            cells += [f"{v:.5g}" if v is not None else "",
+                      f"{e / abs(result[q]['limit']):.1%}" if e is not None and
+                      result[q]["limit"] else ""]
+        wall = lev.get("wall")
+        lines.append(f"| {lev['refine']} | {lev['cells']} | {lev['substep']:.4g} | "
+                     f"{lev['damage_increment']:.4g} | {lev['steps']} | "
+                     f"{wall:.0f} | " if wall is not None else "| | ")
+        lines[-1] += " | ".join(cells) + " |"
+    for q, label in (("d_max", "max d"), ("crack_energy", "Gamma")):
+        r = result.get(q)
+        if r:
+            order = f"{r['order']:.2f}" if r["order"] is not None else "not asymptotic"
+            lines.append(f"\n{label}: observed order {order}, limit estimate "
+                         f"{r['limit']:.5g}{'' if r['reliable'] else ' (the finest level)'}")
+    return "\n".join(lines)
