@@ -217,10 +217,10 @@ def with_time_resolution(case: Case, substep: float | None = None,
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
-                 boundary_temperature=None, refine=0) -> Case:
+                 boundary_temperature=None, refine=0, grading=0.0) -> Case:
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
-    mesh = refine_uniformly(square_mesh(L_R, n=n), refine)
+    mesh = refine_uniformly(square_mesh(L_R, n=n, grading=grading), refine)
     dist = _min(_min(x, L_R - x), _min(y, L_R - y))
     end = end_time if end_time is not None else 34.2
     instants = (0.0, 0.1 * t_R, 0.2 * t_R)
@@ -234,12 +234,14 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
 
 
 def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, refine: int = 0, **overrides) -> Case:
+          boundary_temperature=None, refine: int = 0, grading: float = 0.0,
+          **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
 
     ``refine``: split every cell that many times (h / 2^refine; every case builder takes it,
     see :func:`ngcryo.geometry.refine_uniformly`; the step controls are scaled with it by
-    :func:`ngcryo.case_runner.make_case`).
+    :func:`ngcryo.case_runner.make_case`). ``grading``: cells graded towards the edges,
+    where the frozen layer and the damage are (``ngcryo.geometry.square_mesh``).
 
     ``boundary_temperature`` [K] replaces the paper's constant T = 193 K on the whole
     boundary: a number or a callable of time, e.g. a linear cooling ramp 273 K -> 193 K at
@@ -247,19 +249,22 @@ def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
     """
     pins = (Pin((L_R / 2, L_R / 2), (0, 1)), Pin((L_R, L_R / 2), (1,)))
     c = _square_case("case1", n, dt, end_time, overrides, pins=pins,
-                     boundary_temperature=boundary_temperature, refine=refine)
+                     boundary_temperature=boundary_temperature, refine=refine,
+                     grading=grading)
     c.description = "unconstrained freezing of a square sample"
     return c
 
 
 def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, refine: int = 0, **overrides) -> Case:
+          boundary_temperature=None, refine: int = 0, grading: float = 0.0,
+          **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
     ``boundary_temperature`` as in :func:`case1`."""
     disp = (DisplacementBC("bottom", 1, 0.0), DisplacementBC("top", 1, 0.02 * L_R))
     c = _square_case("case2", n, dt, end_time, overrides, displacement=disp,
                      pins=(Pin((L_R / 2, 0.0), (0,)),),
-                     boundary_temperature=boundary_temperature, refine=refine)
+                     boundary_temperature=boundary_temperature, refine=refine,
+                     grading=grading)
     c.description = "constrained freezing of a square sample"
     return c
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import re
 import tempfile
@@ -76,7 +77,21 @@ def _occ_mesh(shape, maxh, quads=False, mp=None, grading=0.3):
 
 
 # --------------------------------------------------------------------------- square
-def square_mesh(side, n=None, maxh=None, quads=True):
+def edge_grading(beta: float):
+    """Map of [0, 1] onto itself that clusters points at both ends:
+    f(s) = (1 + tanh(beta (2 s - 1)) / tanh(beta)) / 2. Its slope at the ends,
+    beta / (sinh(beta) cosh(beta)), is the edge cell size over the uniform one (0.30 for
+    beta = 1.5), at the centre beta / tanh(beta) (1.66); beta = 0 is the identity."""
+    beta = float(beta)
+    if not (math.isfinite(beta) and 0.0 <= beta <= 5.0):
+        raise ValueError(f"grading = {beta!r}: must be a number in [0, 5] (0: uniform)")
+    if beta == 0.0:
+        return lambda s: s
+    t = math.tanh(beta)
+    return lambda s: 0.5 * (1.0 + math.tanh(beta * (2.0 * s - 1.0)) / t)
+
+
+def square_mesh(side, n=None, maxh=None, quads=True, grading: float = 0.0):
     """Mesh of the square [0, side]^2.
 
     Parameters
@@ -91,6 +106,10 @@ def square_mesh(side, n=None, maxh=None, quads=True):
         Target element size for an unstructured OCC mesh instead of ``n``.
     quads : bool
         Quadrilaterals (structured) / quad-dominated (OCC) if True, triangles if False.
+    grading : float
+        Structured meshes only: cells graded towards all four edges by
+        :func:`edge_grading` with this beta (edge cells 0.30 of the uniform size for
+        1.5); 0 (default) is uniform.
 
     Returns
     -------
@@ -112,11 +131,14 @@ def square_mesh(side, n=None, maxh=None, quads=True):
             raise ValueError(f"n must be a positive integer, got {n!r}")
         from ngsolve.meshes import MakeStructured2DMesh
 
+        f = edge_grading(grading)
         mesh = MakeStructured2DMesh(quads=quads, nx=int(n), ny=int(n),
-                                    mapping=lambda x, y: (side * x, side * y))
+                                    mapping=lambda x, y: (side * f(x), side * f(y)))
         ngmesh = mesh.ngmesh
         ngmesh.SetMaterial(1, MATERIAL)
         return Mesh(ngmesh)
+    if grading:
+        raise ValueError(f"square_mesh: grading = {grading!r} needs a structured mesh (n)")
     maxh = _positive("maxh", maxh)
     face = occ.WorkPlane().Rectangle(side, side).Face()
     face.edges.Min(occ.Y).name = "bottom"

@@ -1,0 +1,272 @@
+"""Case I damage against mesh size, for the candidate causes of its mesh dependence.
+
+    python -m benchmarks.accuracy diagnose [--grid short|full|time|all] [--out benchmarks/results]
+    python -m benchmarks.accuracy report [--out benchmarks/results]
+    python -m benchmarks.accuracy strip [--out benchmarks/results]
+
+``diagnose`` runs Case I (paper §5.1) on a sequence of meshes for each variant of
+``VARIANTS`` -- the damage-driving psi_0 evaluated from the displacement or from the
+pressure (``Scene.history_energy``), uniform or edge-graded cells, the paper's temperature
+jump or a boundary ramp -- and stores one JSON per run in ``<out>/case1-diagnosis/`` (a run
+already stored is not run again: the grid resumes where a killed one stopped). ``report``
+renders the tables of docs/accuracy.md from those files: max d per mesh, its location, the
+observed order and the Richardson estimate of the limit (``ngcryo.convergence``).
+``strip`` measures the largest history H of a strip frozen across a sharp front against
+its exact uniaxial solution (``strip_history``, ``exact_psi0``; tests/test_history_energy.py
+asserts the same) and writes ``<out>/strip-history.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+#: variant -> (history_energy, grading beta, boundary ramp [s]); the default is "pressure"
+VARIANTS = {
+    "displacement": ("displacement", 0.0, 0.0),
+    "pressure": ("pressure", 0.0, 0.0),
+    "pressure, graded": ("pressure", 1.5, 0.0),
+    "pressure, ramp 0.5 s": ("pressure", 0.0, 0.5),
+}
+#: (variant, cells per side, end time [s]) of each grid
+GRIDS = {
+    "short": [(v, n, 0.5) for v in ("displacement", "pressure") for n in (16, 32, 64, 128)]
+    + [("pressure, graded", n, 0.5) for n in (16, 32, 64)]
+    + [(v, n, 1.0) for v in ("pressure", "pressure, ramp 0.5 s") for n in (16, 32, 64)],
+    "full": [(v, n, 34.2) for v in ("pressure", "pressure, graded") for n in (16, 32, 64)],
+}
+#: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
+#: substep and the damage increment times the factor, on one mesh
+TIME_GRID = [(32, 3.0, f) for f in (1.0, 0.5, 0.25, 0.125)]
+
+
+STRIP = (4e-3, 0.5e-3)  #: strip length and height [m]; the front is 1/400 of the length
+
+
+def exact_psi0(eps_T: float, elastic) -> float:
+    """psi_0 of uniaxial strain at traction-free P_11 (plane strain, F = diag(lam, 1, 1)):
+    lam minimizes psi_0(lam; eps_T) point by point (paper §3.1's psi_0)."""
+    from scipy.optimize import minimize_scalar
+
+    lp = 1.0 + eps_T
+
+    def psi(lam):
+        Je = lam / lp**3
+        Ibar = Je ** (-2.0 / 3.0) * (lam**2 + 2.0) / lp**2
+        return 0.5 * elastic.mu * (Ibar - 3.0) + 0.5 * elastic.K * np.log(Je) ** 2
+
+    return float(minimize_scalar(psi, bounds=(0.5 * lp**3, 2.0 * lp**3), method="bounded",
+                                 options={"xatol": 1e-14}).fun)
+
+
+def strip_material():
+    """The representative-case material with phi frozen in time (M = 1e-18)."""
+    from ngcryo import representative_cases
+
+    return representative_cases(M=1e-18)
+
+
+def strip_history(nx: int, history_energy: str) -> float:
+    """Largest H after one step of a strip, free in X_1 and held in X_2, frozen across a
+    front of width L/400 that lies inside a cell (not on a vertex)."""
+    from ngsolve import x
+    from ngsolve.meshes import MakeStructured2DMesh
+
+    import ngcryo as nc
+    from ngcryo.cases import _tanh
+
+    lx, ly = STRIP
+    mesh = MakeStructured2DMesh(quads=True, nx=nx, ny=2, mapping=lambda a, b: (lx * a, ly * b))
+    front = 0.5 * lx + 0.37 * lx / nx
+    phi0 = 0.5 * (1.0 + _tanh((x - front) / (lx / 400)))
+    scene = nc.Scene(mesh=mesh, material=strip_material(),
+                     physics=["freezing", "mechanics", "damage"], end_time=1e-3, dt=1e-3,
+                     initial={"phi": phi0},
+                     displacement=[nc.DisplacementBC("bottom", 1, 0.0),
+                                   nc.DisplacementBC("top", 1, 0.0)],
+                     pins=[nc.Pin((0.0, 0.0), (0,))], history_energy=history_energy)
+    sim = nc.Simulation(scene)
+    for _ in sim.steps():
+        pass
+    return float(np.max(sim.fields["damage"].history.vec.FV().NumPy()))
+
+
+def strip(out: Path) -> str:
+    """Table of max H / exact psi_0 against the cells along the strip."""
+    mat = strip_material()
+    exact = exact_psi0(mat.elastic.eps0, mat.elastic)
+    rows = [{"cells": nx, "h_over_front": (STRIP[0] / nx) / (STRIP[0] / 400),
+             **{e: strip_history(nx, e) / exact for e in ("pressure", "displacement")}}
+            for nx in (16, 64, 128, 256, 512)]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "strip-history.json").write_text(json.dumps({"exact_psi0": exact, "rows": rows},
+                                                       indent=2))
+    lines = [f"exact psi_0 of ice: {exact:.2f} J/m³\n",
+             "| cells along the strip | cell / front width | max H / psi_0, pressure | "
+             "max H / psi_0, displacement |", "|---|---|---|---|"]
+    lines += [f"| {r['cells']} | {r['h_over_front']:.3g} | {r['pressure']:.3f} | "
+              f"{r['displacement']:.2f} |" for r in rows]
+    return "\n".join(lines)
+
+
+def _key(variant: str, n: int, end: float) -> str:
+    return f"{variant.replace(', ', '-').replace(' ', '')}_n{n}_t{end:g}"
+
+
+def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
+    """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
+    ``time_factor`` scales the substep cap and the damage increment."""
+    from ngsolve import VERTEX, NodeId, TaskManager
+
+    from ngcryo import Simulation
+    from ngcryo.cases import PiecewiseLinear, T_COLD, case1, with_time_resolution
+
+    history_energy, grading, ramp = VARIANTS[variant]
+    kw = {"grading": grading}
+    if ramp:
+        kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
+    case = case1(n=n, end_time=end, **kw)
+    case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
+    if time_factor != 1.0:
+        with_time_resolution(case, case.scene.substep * time_factor,
+                             case.scene.time_step.target_change["d"] * time_factor)
+    sim = Simulation(case.scene)
+    series = []
+    t0 = time.perf_counter()
+    with TaskManager():
+        for info in sim.steps():
+            series.append((float(info.time),
+                           float(np.max(sim.store.gf["d"].vec.FV().NumPy()))))
+    wall = time.perf_counter() - t0
+    gf = sim.store.gf["d"]
+    dofs = [gf.space.GetDofNrs(NodeId(VERTEX, i))[0] for i in range(sim.mesh.nv)]
+    k = int(np.argmax(gf.vec.FV().NumPy()[dofs]))
+    where = [float(c) for c in sim.mesh.vertices[k].point]
+    return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
+            "grading": grading, "ramp": ramp, "time_factor": time_factor,
+            "cells": int(sim.mesh.ne),
+            "steps": sim.step_count, "wall": wall, "d_max": series[-1][1],
+            "where": where, "series": series}
+
+
+def _store(path: Path, result: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result))
+    tmp.replace(path)
+
+
+def diagnose(grid: str, out: Path) -> None:
+    """Run the grid's missing runs (``grid``: short, full, time or all)."""
+    folder = out / "case1-diagnosis"
+    folder.mkdir(parents=True, exist_ok=True)
+    if grid in ("time", "all"):
+        for n, end, f in TIME_GRID:
+            path = folder / f"time_n{n}_t{end:g}_f{f:g}.json"
+            if not path.exists():
+                result = dict(probe("pressure", n, end, f), grid="time")
+                _store(path, result)
+                print(f"time factor {f:g} n={n} t={end:g}: max d {result['d_max']:.6f} "
+                      f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
+        if grid == "time":
+            return
+    runs = GRIDS["short"] + GRIDS["full"] if grid == "all" else GRIDS[grid]
+    for variant, n, end in runs:
+        path = folder / f"{_key(variant, n, end)}.json"
+        if path.exists():
+            continue
+        result = probe(variant, n, end)
+        _store(path, result)
+        print(f"{variant:22s} n={n:4d} t={end:5g}: max d {result['d_max']:.5f} at "
+              f"{result['where']} ({result['steps']} steps, {result['wall']:.0f} s)",
+              flush=True)
+
+
+def _d_at(run: dict, t: float) -> float:
+    """max d at time t of a stored run (its steps hit the output instants)."""
+    for time_, d in run["series"]:
+        if time_ >= t * (1 - 1e-9):
+            return d
+    raise ValueError(f"run {run['variant']} n={run['n']} ends before t = {t}")
+
+
+def report(out: Path) -> str:
+    """Markdown tables of the stored runs, one per (end time, instant)."""
+    from ngcryo.convergence import richardson
+
+    stored = [json.loads(p.read_text()) for p in sorted((out / "case1-diagnosis").glob("*.json"))]
+    runs = [r for r in stored if r.get("grid") != "time"]
+    timed = sorted((r for r in stored if r.get("grid") == "time"),
+                   key=lambda r: -r["time_factor"])
+    lines = []
+    if len(timed) >= 2:
+        n, end = TIME_GRID[0][:2]
+        lines += [f"\n**Case I, {n}², max d at t = {end:g} s against the step controls** "
+                  "(substep cap 0.04 s and damage increment 0.005, times the factor)\n",
+                  "| factor | steps | max d | change from the previous |", "|---|---|---|---|"]
+        prev = None
+        for r in timed:
+            change = "" if prev is None else f"{r['d_max'] - prev:+.2e}"
+            lines.append(f"| {r['time_factor']:g} | {r['steps']} | "
+                         f"{r['d_max']:.6f} | {change} |")
+            prev = r["d_max"]
+    for end in sorted({r["end_time"] for r in runs}):
+        instants = [end]
+        for t in instants:
+            lines += [f"\n**Case I, max d at t = {t:g} s** (runs to {end:g} s)\n",
+                      "| variant | " + " | ".join(f"{n}²" for n in (16, 32, 64, 128)) +
+                      " | observed order | limit estimate | location of max d (finest) |",
+                      "|---|---|---|---|---|---|---|---|"]
+            for variant in VARIANTS:
+                sel = sorted((r for r in runs if r["variant"] == variant and
+                              r["end_time"] == end), key=lambda r: r["n"])
+                if not sel:
+                    continue
+                by_n = {r["n"]: _d_at(r, t) for r in sel}
+                cells = [f"{by_n[n]:.4f}" if n in by_n else "" for n in (16, 32, 64, 128)]
+                values = [by_n[n] for n in sorted(by_n)]
+                order, limit = "", ""
+                if len(values) >= 3:
+                    rr = richardson(values[-3:])
+                    order = f"{rr['order']:.2f}" if rr["reliable"] else "not asymptotic"
+                    limit = f"{rr['limit']:.4f}" if rr["reliable"] else ""
+                where = sel[-1]["where"] if t == end else ""
+                loc = f"({where[0] * 1e3:.2f}, {where[1] * 1e3:.2f}) mm" if where else ""
+                lines.append(f"| {variant} | " + " | ".join(cells) +
+                             f" | {order} | {limit} | {loc} |")
+    lines.append("\nWall time [s] of each run (one process, machine shared): " + ", ".join(
+        f"{r['variant']} {r['n']}² to {r['end_time']:g} s: {r['wall']:.0f}"
+        for r in sorted(runs, key=lambda r: (r["end_time"], r["variant"], r["n"]))))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.accuracy",
+                                description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("diagnose")
+    d.add_argument("--grid", choices=("short", "full", "time", "all"), default="short")
+    d.add_argument("--out", default=str(HERE / "results"))
+    r = sub.add_parser("report")
+    r.add_argument("--out", default=str(HERE / "results"))
+    st = sub.add_parser("strip")
+    st.add_argument("--out", default=str(HERE / "results"))
+    args = p.parse_args(argv)
+    if args.command == "diagnose":
+        diagnose(args.grid, Path(args.out))
+    elif args.command == "strip":
+        print(strip(Path(args.out)))
+    else:
+        print(report(Path(args.out)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
