@@ -31,6 +31,7 @@ No run lost (docs/stability.md, "No run lost"):
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import signal
 import sys
@@ -88,14 +89,16 @@ class RunInterrupted(RuntimeError):
 
 
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
-              substep=None, damage_increment=None, refine: int = 0) -> Case:
+              substep=None, damage_increment=None, refine: int = 0,
+              history_energy: str | None = None) -> Case:
     """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
     resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
 
     ``refine = K`` splits every cell K times (h / 2^K, grading kept) and halves the two step
     controls K times with it: the largest (T, phi) substep and the damage increment per
     step (the given ones, or the case's defaults), so that space and time are refined
-    together (``ngcryo converge``)."""
+    together (``ngcryo converge``). ``history_energy``: ``Scene.history_energy`` (None keeps
+    the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation)."""
     if name not in CASES:
         raise ValueError(f"case {name!r}: allowed {sorted(CASES)}")
     if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 6:
@@ -111,6 +114,9 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     if end_time is not None:
         kw["end_time"] = end_time
     case = with_time_resolution(CASES[name](**kw), substep, damage_increment)
+    if history_energy is not None:
+        case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
+        case.scene.validate()
     if refine:
         scale = 0.5 ** refine
         scene = case.scene

@@ -41,6 +41,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--refine", type=int, default=0, metavar="K",
                    help="split every cell K times (h / 2^K) and halve the substep cap and "
                         "the damage increment K times with it (default 0)")
+    r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
+                   help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
+                        "(default) or pointwise from the displacement (mesh-dependent, "
+                        "docs/accuracy.md)")
     r.add_argument("--overwrite", action="store_true",
                    help="remove an earlier run's outputs in --out first")
     r.add_argument("--resume", default=None, metavar="DIR",
@@ -62,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="level-0 cells per side (case1/2) or maxh [m] (case3/4)")
     c.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override (repeatable)")
+    c.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
+                   help="psi_0 evaluation (as for run)")
     c.add_argument("--out", default=None, help="folder (default results/CASE-converge)")
     c.add_argument("--resume", action="store_true",
                    help="keep the levels already complete in --out; resume a killed one")
@@ -131,7 +137,8 @@ def _resumed_options(args, given: dict) -> dict:
                          f"{stored.get('case')!r}, not {args.case!r}")
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
                       ("substep", "--substep"), ("damage_increment", "--damage-increment"),
-                      ("refine", "--refine"), ("set", "--set")):
+                      ("refine", "--refine"), ("history_energy", "--history-energy"),
+                      ("set", "--set")):
         value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
@@ -178,7 +185,8 @@ def _converge(args) -> int:
     from .convergence import converge, format_table
 
     result = converge(args.case, args.levels, args.end_time, args.out, _mesh_size(args),
-                      _overrides(args.set), progress=False, resume=args.resume)
+                      _overrides(args.set), progress=False, resume=args.resume,
+                      history_energy=args.history_energy)
     print(format_table(result))
     return 0
 
@@ -200,6 +208,8 @@ def _run(args) -> int:
             options[key] = getattr(args, key)
     if args.refine:
         options["refine"] = args.refine
+    if args.history_energy is not None:
+        options["history_energy"] = args.history_energy
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
@@ -207,7 +217,7 @@ def _run(args) -> int:
         out = args.out or f"results/{args.case}"
     case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
                      options["set"], options.get("substep"), options.get("damage_increment"),
-                     options.get("refine", 0))
+                     options.get("refine", 0), options.get("history_energy"))
     wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

@@ -95,7 +95,7 @@ def _profile_errors(levels: list[dict]) -> dict:
 
 def converge(name: str, levels: int = 3, end_time: float | None = None, out=None,
              mesh_size=None, overrides: dict | None = None, progress: bool | None = False,
-             resume: bool = False) -> dict:
+             resume: bool = False, history_energy: str | None = None) -> dict:
     """Run ``name`` at ``refine = 0 .. levels - 1`` and estimate the error of each level.
 
     Writes ``out/level<k>/`` (the run folders) and ``out/convergence.json``; returns the
@@ -109,7 +109,8 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
     out = Path(out or f"results/{name}-converge")
     rows = []
     for k in range(levels):
-        case = make_case(name, mesh_size, None, end_time, overrides, refine=k)
+        case = make_case(name, mesh_size, None, end_time, overrides, refine=k,
+                         history_energy=history_energy)
         folder = out / f"level{k}"
         summary_path = folder / "summary.json"
         if resume and summary_path.exists():
@@ -131,6 +132,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
                      "crack_energy": crack.get("end") if isinstance(crack, dict) else None,
                      "profiles": _profiles(folder / "profiles.csv")})
     result = {"case": name, "end_time": end_time, "mesh_size": mesh_size,
+              "history_energy": history_energy or "pressure",
               "overrides": dict(overrides or {}),
               "levels": [{k: v for k, v in r.items() if k != "profiles"} for r in rows]}
     for q in ("d_max", "crack_energy"):
