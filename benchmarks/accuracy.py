@@ -29,18 +29,21 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-#: variant -> (history_energy, grading beta, boundary ramp [s]); the default is "pressure"
+#: variant -> (history_energy, grading beta, boundary ramp [s], history rule order); the
+#: default is "pressure" (history at the 25 Gauss points of an order-4 rule per quad)
 VARIANTS = {
-    "displacement": ("displacement", 0.0, 0.0),
-    "pressure": ("pressure", 0.0, 0.0),
-    "pressure, graded": ("pressure", 1.5, 0.0),
-    "pressure, ramp 0.5 s": ("pressure", 0.0, 0.5),
+    "displacement": ("displacement", 0.0, 0.0, 4),
+    "pressure": ("pressure", 0.0, 0.0, 4),
+    "pressure, graded": ("pressure", 1.5, 0.0, 4),
+    "pressure, ramp 0.5 s": ("pressure", 0.0, 0.5, 4),
+    "pressure, 9-point history": ("pressure", 0.0, 0.0, 2),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
     "short": [(v, n, 0.5) for v in ("displacement", "pressure") for n in (16, 32, 64, 128)]
     + [("pressure, graded", n, 0.5) for n in (16, 32, 64)]
-    + [(v, n, 1.0) for v in ("pressure", "pressure, ramp 0.5 s") for n in (16, 32, 64)],
+    + [(v, n, 1.0) for v in ("pressure", "pressure, ramp 0.5 s") for n in (16, 32, 64)]
+    + [("pressure, 9-point history", n, 0.5) for n in (16, 32, 64)],
     "full": [(v, n, 34.2) for v in ("pressure", "pressure, graded") for n in (16, 32, 64)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
@@ -129,7 +132,10 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     from ngcryo import Simulation
     from ngcryo.cases import PiecewiseLinear, T_COLD, case1, with_time_resolution
 
-    history_energy, grading, ramp = VARIANTS[variant]
+    import ngcryo.simulation
+    from ngcryo.physics.damage import DamageField
+
+    history_energy, grading, ramp, history_order = VARIANTS[variant]
     kw = {"grading": grading}
     if ramp:
         kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
@@ -138,7 +144,12 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
                              case.scene.time_step.target_change["d"] * time_factor)
-    sim = Simulation(case.scene)
+    # the history rule is fixed by the simulation (2 x the displacement order): swapped here
+    ngcryo.simulation.DamageField = lambda **_: DamageField(history_order=history_order)
+    try:
+        sim = Simulation(case.scene)
+    finally:
+        ngcryo.simulation.DamageField = DamageField
     series = []
     t0 = time.perf_counter()
     with TaskManager():
@@ -152,6 +163,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     where = [float(c) for c in sim.mesh.vertices[k].point]
     return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
+            "history_order": history_order,
             "cells": int(sim.mesh.ne),
             "steps": sim.step_count, "wall": wall, "d_max": series[-1][1],
             "where": where, "series": series}
