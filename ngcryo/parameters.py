@@ -19,6 +19,7 @@ C_v in J/(m^3 K)); ngcryo stores ``C_v`` in J/(m^3 K).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import reprlib
@@ -244,7 +245,10 @@ class Material:
                       if key in {f.name for f in fields(obj)}]
             if not owners:
                 valid = sorted({f.name for obj in groups.values() for f in fields(obj)})
-                raise ValueError(f"unknown material parameter {key!r}; valid: {valid}")
+                close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5) or [
+                    v for v in valid if v.lower() == key.lower()]
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise ValueError(f"unknown material parameter {key!r}{hint}; valid: {valid}")
             updates[owners[0]][key] = value
         return Material(**{g: replace(obj, **updates[g]) for g, obj in groups.items()})
 

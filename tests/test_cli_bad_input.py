@@ -52,11 +52,13 @@ def _one_error_line(stderr: str) -> str:
     return lines[0]
 
 
-# -- the four, in a real process ---------------------------------------------------
+# -- bad --set values, in a real process -----------------------------------------------------
 SUBPROCESS_CASES = [
     ("wrong type", ["--set", "G_c=abc"], [r"DamageParameters\.G_c = 'abc'", r"real number"]),
     ("unknown parameter", ["--set", "foo=1"],
      [r"unknown material parameter 'foo'", r"valid: \[.*'G_c'.*\]"]),
+    ("misspelt parameter", ["--set", "G_C=1"],
+     [r"unknown material parameter 'G_C' \(did you mean 'G_c'\?\)"]),
     ("negative constant", ["--set", "G_c=-1"], [r"DamageParameters\.G_c = -1\.0", r"> 0"]),
     ("zero constant", ["--set", "K_R=0"], [r"ThermalParameters\.K_R = 0\.0", r"> 0"]),
 ]
