@@ -23,7 +23,11 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ngcryo", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="list the validations and cases")
+    ls = sub.add_parser("list", help="list the validations and cases (--params: the material "
+                        "parameters)")
+    ls.add_argument("--params", action="store_true",
+                    help="every material parameter with its unit, the representative cases' "
+                         "value and the allowed range")
     r = sub.add_parser("run", help="run one of the paper's representative cases (§5)")
     r.add_argument("case", choices=["case1", "case2", "case3", "case4"])
     r.add_argument("--out", default=None, help="output folder (default results/CASE)")
@@ -95,6 +99,16 @@ def main(argv=None) -> int:
     if args.command == "list":
         from .cases import CASES
 
+        if args.params:
+            from .parameters import parameter_table
+
+            rows = parameter_table()
+            print(f"{'parameter':12s} {'unit':14s} {'value':>12s}  {'allowed':22s} description")
+            for r in rows:
+                value = r["value"] if isinstance(r["value"], str) else f"{r['value']:.6g}"
+                print(f"{r['name']:12s} {r['unit']:14s} {value:>12s}  {r['allowed']:22s} "
+                      f"{r['description']}")
+            return 0
         print("cases:", ", ".join(CASES))
         print("validations:", ", ".join(VALIDATIONS))
         return 0

@@ -35,6 +35,7 @@ __all__ = [
     "solidification_validation",
     "sent_validation",
     "representative_cases",
+    "parameter_table",
 ]
 
 
@@ -79,8 +80,14 @@ class _Validated:
     """Mixin: per-field constraints declared in ``_rules`` are checked in __post_init__."""
 
     _rules: dict[str, dict] = {}
+    _choices: dict[str, tuple[str, ...]] = {}
 
     def __post_init__(self) -> None:
+        for name, allowed in self._choices.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"{type(self).__name__}.{name} = {value!r}: must be one of "
+                                 + ", ".join(repr(a) for a in allowed))
         for f in fields(self):
             if f.name not in self._rules:  # non-numeric fields (model) check themselves
                 continue
@@ -146,7 +153,8 @@ class ElasticParameters(_Validated):
         mu: shear modulus [Pa].
         K: bulk modulus [Pa].
         eps0: transformation strain of the water -> ice change [-].
-        alpha_water, alpha_ice: thermal expansion coefficients [1/K].
+        alpha_water: thermal expansion coefficient of water [1/K].
+        alpha_ice: thermal expansion coefficient of ice [1/K].
     """
 
     mu: float = 10e3
@@ -159,12 +167,7 @@ class ElasticParameters(_Validated):
               "eps0": {"interval": (-0.5, 0.5)},
               "alpha_water": {"interval": (-1e-2, 1e-2)},
               "alpha_ice": {"interval": (-1e-2, 1e-2)}}
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.model not in ("neo-hookean", "linear"):
-            raise ValueError(f"ElasticParameters.model = {self.model!r}: "
-                             "must be 'neo-hookean' or 'linear'")
+    _choices = {"model": ("neo-hookean", "linear")}
 
     @classmethod
     def from_young(cls, E: float, nu: float, **kw) -> "ElasticParameters":
@@ -203,12 +206,7 @@ class DamageParameters(_Validated):
     compression: str = "degraded"
     _rules = {"G_c": {"positive": True}, "l": {"positive": True},
               "k_res": {"interval": (0.0, 0.1)}}
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.compression not in ("degraded", "intact"):
-            raise ValueError(f"DamageParameters.compression = {self.compression!r}: must be "
-                             "'degraded' (the paper) or 'intact'")
+    _choices = {"compression": ("degraded", "intact")}
 
 
 @dataclass(frozen=True)
@@ -291,3 +289,57 @@ def representative_cases(**overrides: float) -> Material:
     if "mu" in overrides and "K" not in overrides:
         overrides = {**overrides, "K": 1e3 * overrides["mu"]}  # the table's K = 10^3 mu
     return base.with_values(**overrides) if overrides else base
+
+
+def _attribute_docs(cls) -> dict[str, str]:
+    """name -> description of the ``Attributes:`` section of ``cls``'s docstring."""
+    docs, name = {}, None
+    lines = (cls.__doc__ or "").split("Attributes:", 1)[-1].splitlines()
+    for line in lines[1:]:
+        stripped = line.strip()
+        head, sep, rest = stripped.partition(":")
+        if sep and head.isidentifier() and line.startswith(" " * 8) and not line.startswith(
+                " " * 9):
+            name = head
+            docs[name] = rest.strip()
+        elif name and stripped:
+            docs[name] += " " + stripped
+    return docs
+
+
+def _allowed(rule: dict | None, choices: tuple | None) -> str:
+    if choices:
+        return " | ".join(choices)
+    if rule is None:
+        return "any"
+    if rule.get("positive"):
+        return "> 0"
+    if rule.get("nonnegative"):
+        return ">= 0"
+    if "interval" in rule:
+        lo, hi = rule["interval"]
+        return f"[{lo:g}, {hi:g}]"
+    return "any"
+
+
+def parameter_table(material: Material | None = None) -> list[dict[str, Any]]:
+    """Every material parameter: group, name, unit, value in ``material`` (default: the
+    representative cases' table), allowed values and description (``ngcryo list --params``)."""
+    import re
+
+    material = material or representative_cases()
+    rows = []
+    for group in ("thermal", "freezing", "elastic", "damage"):
+        obj = getattr(material, group)
+        docs = _attribute_docs(type(obj))
+        for f in fields(obj):
+            text = docs.get(f.name, "")
+            unit = re.search(r"\[([^\]]+)\]", text)
+            value = getattr(obj, f.name)
+            rows.append({"group": group, "name": f.name,
+                         "unit": unit.group(1) if unit else "-", "value": value,
+                         "allowed": _allowed(obj._rules.get(f.name),
+                                             obj._choices.get(f.name)),
+                         "description": re.split(r"(?<=\.)\s", re.sub(
+                             r"\s*\[[^\]]+\]", "", text).replace("``", "").strip())[0]})
+    return rows

@@ -103,7 +103,7 @@ INPROCESS_CASES = [
     ("set out of range", ["--set", "eps0=0.7"], [r"ElasticParameters\.eps0 = 0\.7",
                                                    r"\[-0\.5, 0\.5\]"]),
     ("set model name", ["--set", "model=mooney"], [r"ElasticParameters\.model = 'mooney'",
-                                                    r"'neo-hookean' or 'linear'"]),
+                                                    r"'neo-hookean', 'linear'"]),
     ("substep negative", ["--substep", "-1"], [r"substep = -1\.0", r"\(0, dt = 0\.01\]"]),
     ("substep beyond dt", ["--substep", "0.02"], [r"substep = 0\.02", r"dt = 0\.01"]),
     ("substep nan", ["--substep", "nan"], [r"substep = nan"]),
