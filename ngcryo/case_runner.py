@@ -13,11 +13,17 @@ No run lost (docs/stability.md, "No run lost"):
 
 * every file appears complete or not at all (``ngcryo.validation.report.atomic_path``;
   VTK files are renamed into place from ``vtk/.partial/``);
-* a checkpoint is written at every output instant, every ``checkpoint_every`` steps, every
-  ``checkpoint_wall`` seconds of wall time, at an interruption and at the end; it holds the
+* checkpoints are written at *restart points*: every output instant and every
+  ``checkpoint_every`` (default ``RESTART_EVERY``) steps, counted from the start. At each
+  restart point every block drops its kept factorization (``Simulation.refresh_tangents``)
+  whether or not a checkpoint is written there, so that a run resumed from it repeats the
+  uninterrupted run's steps, substeps and fields to round-off. A checkpoint is written at
+  every output instant, at every restart point with ``checkpoint_every``, at the first
+  restart point after ``checkpoint_wall`` seconds of wall time, at an interruption (there
+  the resumed run agrees to the solver tolerance only) and at the end. It holds the
   simulation state and the recorders (profiles, probe, series rows, the list of VTK
-  files, wall time),
-  so ``resume=True`` continues a killed run and writes the same final files;
+  files, wall time), so ``resume=True`` continues a killed run and writes the same final
+  files;
 * SIGINT / SIGTERM (while ``run_case`` runs in the main thread) finish the current step,
   write a checkpoint and the outputs so far, and raise :class:`RunInterrupted` (the CLI
   exits with 128 + the signal number: 130, 143). A second signal aborts at once (the last
@@ -64,6 +70,8 @@ RUN_FOLDERS = ("vtk", "checkpoint", "evolution")
 CHECKPOINT_FOLDER = "checkpoint"
 #: default wall-time interval between checkpoints [s]
 CHECKPOINT_WALL = 300.0
+#: steps between restart points when ``checkpoint_every`` is not given
+RESTART_EVERY = 10
 
 
 class RunInterrupted(RuntimeError):
@@ -251,10 +259,11 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         another scene: see :func:`ngcryo.checkpoint.fingerprint`). A complete run only
         rewrites its outputs.
     checkpoint_every : int, optional
-        Also checkpoint every so many steps (besides every output instant, every
-        ``checkpoint_wall`` seconds, at an interruption and at the end).
+        Restart points every so many steps (default ``RESTART_EVERY``), and a checkpoint at
+        each (besides every output instant, at an interruption and at the end).
     checkpoint_wall : float or None
-        Wall-time interval between checkpoints [s]; None or 0: no time-based checkpoints.
+        Wall time [s] after which the next restart point writes a checkpoint; None or 0:
+        no time-based checkpoints.
     options : dict, optional
         How the case was made (e.g. the CLI's case name, mesh size, dt, end time, --set);
         stored in the checkpoint's metadata (``extra.run``) for ``ngcryo run --resume``.
@@ -327,7 +336,8 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
             checkpoint.save(sim, ck_dir, arrays, extra)
 
         bar = _Progress(progress, case.name, case.scene.end_time, sim.t)
-        last_checkpoint, steps_since = time.perf_counter(), 0
+        last_checkpoint = time.perf_counter()
+        restart_every = checkpoint_every or RESTART_EVERY
         failure = None
         try:
             for info in sim.steps():
@@ -343,13 +353,15 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                     probe["psi_el"].append(float(sim.quantity("psi_el")(pt)))
                     probe["phi"].append(float(sim.quantity("phi")(pt)))
                 bar.update(info)
-                steps_since += 1
                 now = time.perf_counter()
-                if (at_instant or signals.signum is not None
-                        or (checkpoint_every and steps_since >= checkpoint_every)
-                        or (checkpoint_wall and now - last_checkpoint >= checkpoint_wall)):
+                restart_point = at_instant or sim.step_count % restart_every == 0
+                if restart_point:
+                    sim.refresh_tangents()
+                if signals.signum is not None or (restart_point and (
+                        at_instant or checkpoint_every
+                        or (checkpoint_wall and now - last_checkpoint >= checkpoint_wall))):
                     save_checkpoint()
-                    last_checkpoint, steps_since = now, 0
+                    last_checkpoint = now
                 if signals.signum is not None:
                     break
         except SimulationError as err:  # the run cannot go on: keep what it computed

@@ -55,10 +55,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="continue the interrupted run in DIR from its last checkpoint, with "
                         "the options stored there (options given again must agree)")
     r.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                   help="also checkpoint every N steps (always: at each output instant, "
-                        "every --checkpoint-wall seconds, on SIGINT/SIGTERM, at the end)")
+                   help="restart points every N steps (default 10), each with a checkpoint "
+                        "(always: at each output instant, on SIGINT/SIGTERM, at the end); a "
+                        "run resumed from a restart point repeats the uninterrupted one")
     r.add_argument("--checkpoint-wall", type=float, default=None, metavar="S",
-                   help="checkpoint every S seconds of wall time (default 300; 0: never)")
+                   help="checkpoint at the first restart point after S seconds of wall "
+                        "time (default 300; 0: never)")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a bar on a terminal only)")
     c = sub.add_parser("converge", help="run a case at refine = 0 .. LEVELS-1 and estimate "

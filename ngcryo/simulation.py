@@ -698,6 +698,15 @@ class Simulation:
         return int(np.sum(bad)), values.size, float(np.min(finite, initial=np.inf))
 
     # -- quantities ----------------------------------------------------------------------
+    def refresh_tangents(self) -> None:
+        """Drop every block's kept factorization: the next solve of each assembles and
+        factorizes its tangent afresh. A checkpoint cannot store a factorization, so a run
+        resumed from one starts fresh; doing the same at the same step of the
+        uninterrupted run makes the two identical (``ngcryo.case_runner``'s restart
+        points)."""
+        for block in self.blocks:
+            block.refresh_tangent()
+
     def quantity(self, name: str):
         """Coefficient function of an output quantity (see ``scene.OUTPUTS``)."""
         from .scene import OUTPUTS

@@ -309,7 +309,7 @@ def test_run_case_resume_writes_the_same_files(uninterrupted, tmp_path, monkeypa
     with pytest.raises(SystemExit):
         run_case(_instant_case(0.12), out, progress=False, checkpoint_every=3)
     monkeypatch.undo()
-    assert calls == [3, 5, 8]  # every 3 steps, the instant t = 0.05 s (resets the count)
+    assert calls == [3, 5, 6, 9]  # every 3rd step from the start, the instant t = 0.05 s
     assert (out / "vtk" / "fields_step00002.vtu").exists()  # written after the checkpoint
     summary = run_case(_instant_case(0.12), out, progress=False, resume=True)
     assert summary["status"] == "complete" and summary["steps"] == 12
@@ -401,3 +401,31 @@ def test_signal_checkpoints_and_says_how_to_resume(cli_uninterrupted, tmp_path, 
         _, err = done.communicate(timeout=120)
         assert done.returncode == 0, err
         _compare_runs(cli_uninterrupted, out, tol=CLI_TOL)
+
+
+def test_sigkill_then_resume_repeats_the_default_run_exactly(tmp_path):
+    """Case I at its default size to t = 2 s with restart points every 5 steps: SIGKILLed
+    after the checkpoint of step 10 and resumed, the run takes the uninterrupted run's steps
+    and substeps and ends with its fields, profiles and series to round-off (1e-10; both
+    runs drop their factorizations at every restart point, so neither carries solver
+    state that a checkpoint cannot hold)."""
+    args = ("--end-time", "2.0", "--checkpoint-every", "5", "--checkpoint-wall", "0")
+    whole = tmp_path / "whole"
+    proc = _cli(*args, "--out", whole.name, out=whole)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    out = tmp_path / "killed"
+    proc = _cli(*args, "--out", out.name, out=out)
+    _wait_for(lambda: _step_of_checkpoint(out) >= 10, proc, timeout=600)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    assert checkpoint.read_metadata(out / "checkpoint")["step_count"] in (10, 15)
+    done = _cli("--resume", out.name, "--checkpoint-every", "5", "--checkpoint-wall", "0",
+                out=out)
+    _, err = done.communicate(timeout=600)
+    assert done.returncode == 0, err
+    sa, sb = (json.loads((o / "summary.json").read_text()) for o in (whole, out))
+    for key in ("steps", "substeps", "passes", "retries", "newton_iterations"):
+        assert sb[key] == sa[key], key
+    assert sb["d_max"] == pytest.approx(sa["d_max"], rel=1e-10)
+    _compare_runs(whole, out, tol=1e-10)
