@@ -234,8 +234,8 @@ def report(out: Path) -> str:
         for t in instants:
             lines += [f"\n**Case I, max d at t = {t:g} s** (runs to {end:g} s)\n",
                       "| variant | " + " | ".join(f"{n}²" for n in (16, 32, 64, 128)) +
-                      " | observed order | limit estimate | location of max d (finest) |",
-                      "|---|---|---|---|---|---|---|---|"]
+                      " | last change | observed order | limit estimate | location of max d "
+                      "(finest) |", "|---|---|---|---|---|---|---|---|---|"]
             for variant in VARIANTS:
                 sel = sorted((r for r in runs if r["variant"] == variant and
                               r["end_time"] == end), key=lambda r: r["n"])
@@ -244,7 +244,9 @@ def report(out: Path) -> str:
                 by_n = {r["n"]: _d_at(r, t) for r in sel}
                 cells = [f"{by_n[n]:.4f}" if n in by_n else "" for n in (16, 32, 64, 128)]
                 values = [by_n[n] for n in sorted(by_n)]
-                order, limit = "", ""
+                order, limit, change = "", "", ""
+                if len(values) >= 2:
+                    change = f"{(values[-1] - values[-2]) / values[-1]:+.1%}"
                 if len(values) >= 3:
                     rr = richardson(values[-3:])
                     order = f"{rr['order']:.2f}" if rr["reliable"] else "not asymptotic"
@@ -252,8 +254,9 @@ def report(out: Path) -> str:
                 where = sel[-1]["where"] if t == end else ""
                 loc = f"({where[0] * 1e3:.2f}, {where[1] * 1e3:.2f}) mm" if where else ""
                 lines.append(f"| {variant} | " + " | ".join(cells) +
-                             f" | {order} | {limit} | {loc} |")
-    lines.append("\nWall time [s] of each run (one process, machine shared): " + ", ".join(
+                             f" | {change} | {order} | {limit} | {loc} |")
+    lines.append("\nWall time [s] of each run (runs beside other jobs: a record, not a speed "
+                 "measurement): " + ", ".join(
         f"{r['variant']} {r['n']}² to {r['end_time']:g} s: {r['wall']:.0f}"
         for r in sorted(runs, key=lambda r: (r["end_time"], r["variant"], r["n"]))))
     return "\n".join(lines)
