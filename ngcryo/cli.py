@@ -45,6 +45,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--refine", type=int, default=0, metavar="K",
                    help="split every cell K times (h / 2^K) and halve the substep cap and "
                         "the damage increment K times with it (default 0)")
+    r.add_argument("--grading", type=float, default=None, metavar="BETA",
+                   help="case1/2: cells graded towards the edges (0: uniform; see "
+                        "ngcryo.geometry.edge_grading)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
                         "(default) or pointwise from the displacement (mesh-dependent, "
@@ -72,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="level-0 cells per side (case1/2) or maxh [m] (case3/4)")
     c.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override (repeatable)")
+    c.add_argument("--grading", type=float, default=None, metavar="BETA",
+                   help="case1/2: cells graded towards the edges (as for run)")
     c.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="psi_0 evaluation (as for run)")
     c.add_argument("--out", default=None, help="folder (default results/CASE-converge)")
@@ -196,12 +201,27 @@ def _mesh_size(args):
     return size
 
 
+def _grading(args):
+    """``--grading``: for case1/2 only, a number in [0, 5]."""
+    if args.grading is None:
+        return None
+    if args.case not in ("case1", "case2"):
+        raise ValueError(f"--grading {args.grading!r}: only case1 and case2 have a graded "
+                         f"mesh, not {args.case}")
+    if not (math.isfinite(args.grading) and 0 <= args.grading <= 5):
+        raise ValueError(f"--grading {args.grading!r}: must be a number in [0, 5] (0: uniform)")
+    return float(args.grading)
+
+
 def _converge(args) -> int:
     """``ngcryo converge CASE``: the table on stdout, convergence.json in --out."""
     from .convergence import converge, format_table
 
+    overrides = _overrides(args.set)
+    if args.grading is not None:
+        overrides["grading"] = _grading(args)
     result = converge(args.case, args.levels, args.end_time, args.out, _mesh_size(args),
-                      _overrides(args.set), progress=False, resume=args.resume,
+                      overrides, progress=False, resume=args.resume,
                       history_energy=args.history_energy)
     print(format_table(result))
     return 0
@@ -211,6 +231,8 @@ def _run(args) -> int:
     from .case_runner import RunInterrupted, make_case, run_case
 
     overrides = _overrides(args.set)
+    if args.grading is not None:
+        overrides["grading"] = _grading(args)
     size = _mesh_size(args)
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")

@@ -106,6 +106,8 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "T_warm": ("positive", SQUARE_CASES, "start of the ramp [K] (default T_m)"),
     "T_cold": ("positive", SQUARE_CASES, "end of the ramp [K] (default 193 K)"),
     "hold_time": ("nonnegative", SQUARE_CASES, "time at T_warm before the ramp [s] (default 0)"),
+    "grading": ("nonnegative", SQUARE_CASES,
+                "cells graded towards the edges, beta of ngcryo.geometry.edge_grading"),
 }
 
 #: options of the [metrics] table: name -> (default, meaning)
@@ -210,6 +212,8 @@ def build_case(inputs: dict):
         kw["period"] = inputs["period"]
     if "boundary_temperature" in inputs:
         kw["boundary_temperature"] = inputs["boundary_temperature"]
+    if "grading" in inputs:
+        kw["grading"] = inputs["grading"]
     if "cooling_rate" in inputs:
         kw["boundary_temperature"] = cooling_ramp(inputs["T_warm"], inputs["T_cold"],
                                                   inputs["cooling_rate"], inputs["hold_time"])
