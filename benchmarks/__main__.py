@@ -208,7 +208,7 @@ def run(name: str, quick: bool, repeats: int, out: Path) -> list[dict]:
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    from ngcryo.validation.report import write_csv
+    from ngcryo.io import write_csv
 
     write_csv(path, {k: [r[k] for r in rows] for k in rows[0]})
 

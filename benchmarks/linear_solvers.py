@@ -100,7 +100,7 @@ def measure(n: int, repeats: int) -> list[dict]:
 
 
 def run_linear_solvers(sizes, repeats: int, out: Path, cmd: str) -> list[dict]:
-    from ngcryo.validation.report import write_csv
+    from ngcryo.io import write_csv
 
     from .scaling import _append, _machine
 

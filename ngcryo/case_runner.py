@@ -11,7 +11,7 @@ format in :mod:`ngcryo.checkpoint`).
 
 No run lost (docs/stability.md, "No run lost"):
 
-* every file appears complete or not at all (``ngcryo.validation.report.atomic_path``;
+* every file appears complete or not at all (``ngcryo.io.atomic_path``;
   VTK files are renamed into place from ``vtk/.partial/``);
 * checkpoints are written at *restart points*: every output instant and every
   ``checkpoint_every`` (default ``RESTART_EVERY``) steps, counted from the start. At each
@@ -51,7 +51,7 @@ from . import checkpoint
 from .cases import CASES, Case, with_time_resolution
 from .errors import SimulationError
 from .simulation import Simulation
-from .validation.report import TEMP_GLOB, write_csv
+from .io import TEMP_GLOB, write_csv
 
 __all__ = [
     "CHECKPOINT_FOLDER",

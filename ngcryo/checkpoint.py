@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .validation.report import atomic_path
+from .io import atomic_path
 
 __all__ = [
     "CONTROLLER_ATTRIBUTES",

@@ -62,7 +62,7 @@ from ngsolve import x as _X
 from ngsolve import y as _Y
 from ngsolve import z as _Z
 
-from .validation.report import atomic_path, save_figure, write_csv
+from .io import atomic_path, save_figure, write_csv
 
 __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_FIELDS",
            "SCALAR_NAMES", "SERIES_COLUMNS", "STAGING", "UNITS", "LineProfileRecorder",
@@ -392,7 +392,7 @@ class LineProfileRecorder:
 
         Columns: ``time`` [s], ``tau`` = time / t_ref (only if ``t_ref`` is given), ``s``,
         ``x``, ``y`` [m], then one column per field (NaN outside the mesh). Written
-        atomically (``ngcryo.validation.report.write_csv``).
+        atomically (``ngcryo.io.write_csv``).
         """
         if not self.profiles:
             raise ValueError("LineProfileRecorder.write_csv: nothing recorded")

@@ -68,7 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .validation.report import atomic_path
+from .io import atomic_path
 
 __all__ = [
     "MATERIAL_PARAMETERS",

@@ -11,7 +11,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from .study import latest_results
-from .validation.report import save_figure
+from .io import save_figure
 
 __all__ = ["plot_metric", "plot_search"]
 

@@ -30,7 +30,7 @@ import pytest
 from ngcryo import Simulation, checkpoint, output
 from ngcryo.case_runner import make_case, run_case
 from ngcryo.scene import TimeStepOptions
-from ngcryo.validation import report
+from ngcryo import io as report
 
 N, DT = 8, 0.01
 ROOT = Path(__file__).resolve().parents[1]

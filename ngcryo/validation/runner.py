@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import atomic_path, save_figure, write_csv
+from ..io import atomic_path, figure, save_figure, write_csv
 
 __all__ = ["VALIDATIONS", "run_validation", "MIEHE_CSV"]
 
@@ -33,15 +33,6 @@ SENT_SIZES = {
 }
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def validate_uniaxial(out: Path, full: bool = False) -> dict:
     """Paper §4.2: P22(lambda_2) against eq. P22; P11 = 0."""
     from .uniaxial import run_uniaxial, uniaxial_scene
@@ -54,8 +45,7 @@ def validate_uniaxial(out: Path, full: bool = False) -> dict:
     write_csv(out / "uniaxial.csv", {k: r[k] for k in ("lambda2", "P22", "P22_exact", "P11_max",
                                                        "lambda1", "lambda1_exact")},
               header="Uniaxial plane-strain neo-Hookean (paper 4.2); stresses in Pa")
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig, ax = figure((5, 3.6))
     lam = np.linspace(1.0, max(r["lambda2"]), 100)
     from ..parameters import representative_cases
     from .uniaxial import analytical_P22
@@ -68,7 +58,6 @@ def validate_uniaxial(out: Path, full: bool = False) -> dict:
     ax.legend()
     ax.set_title(f"uniaxial plane strain, max rel. error {max(rel):.1e}")
     save_figure(fig, out / "uniaxial.png")
-    plt.close(fig)
     return {"max_rel_error_P22": max(rel), "max_abs_P11_Pa": max(r["P11_max"]),
             "mesh": f"{n}x{n} quads", "steps": steps, "wall_s": wall}
 
@@ -100,8 +89,7 @@ def validate_stefan(out: Path, full: bool = False) -> dict:
     summary["discretization_change_tau1"] = abs(b / a - 1.0)
     write_csv(out / "stefan.csv", columns,
               header="Stefan front (paper 4.3): phi = 0.5 position / L_R vs tau = t/t_R")
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig, ax = figure((5, 3.6))
     tau = np.linspace(0, 1, 200)
     ax.plot(tau, 2 * _lambda() * np.sqrt(tau), "k-", label="Neumann (sharp interface)")
     for (M, n, dt), r in curves.items():
@@ -111,7 +99,6 @@ def validate_stefan(out: Path, full: bool = False) -> dict:
     ax.set_ylabel(r"front position $X_1/L_R$")
     ax.legend()
     save_figure(fig, out / "stefan.png")
-    plt.close(fig)
     return summary
 
 
@@ -144,8 +131,7 @@ def validate_sent(out: Path, full: bool = False) -> dict:
                   {"U_mm": r["U_mm"], "F_kN": r["F_kN"]},
                   header=f"SENT (paper 4.4), {key}; reaction per 1 mm thickness")
         runs.append((key, r))
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig, ax = figure((5, 3.6))
     ax.plot(U_ref, F_ref, "k-", label="Miehe et al. 2010 (digitized)")
     for key, r in runs:
         ax.plot(r["U_mm"], r["F_kN"], "--", label=f"ngcryo {key}")
@@ -153,7 +139,6 @@ def validate_sent(out: Path, full: bool = False) -> dict:
     ax.set_ylabel("reaction F [kN]")
     ax.legend(fontsize=8)
     save_figure(fig, out / "sent.png")
-    plt.close(fig)
     return summary
 
 

@@ -1,4 +1,9 @@
-"""Writing a validation's curve (CSV) and its comparison figure (matplotlib, PNG)."""
+"""Files that appear complete or not at all: atomic writes, CSV tables, PNG figures.
+
+Every output of ngcryo (run folders, checkpoints, study tables, validation curves) is
+written through :class:`atomic_path`; figures are made with :func:`figure`, a pyplot-free
+matplotlib figure that leaves the backend of a user's session (e.g. a Jupyter kernel) alone.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import csv
 import os
 from pathlib import Path
 
-__all__ = ["write_csv", "save_figure", "atomic_path", "TEMP_GLOB"]
+__all__ = ["write_csv", "save_figure", "figure", "atomic_path", "TEMP_GLOB"]
 
 
 #: pattern of the temporary files of :class:`atomic_path` (a killed writer may leave one)
@@ -57,6 +62,16 @@ def write_csv(path: str | Path, columns: dict, header: str = "") -> Path:
             for row in rows:
                 w.writerow([f"{v:.10g}" if isinstance(v, float) else v for v in row])
     return Path(path)
+
+
+def figure(size=(5.0, 3.6)):
+    """(fig, ax): one-axes matplotlib figure on an Agg canvas, without pyplot."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots()
 
 
 def save_figure(fig, path: str | Path) -> Path:
