@@ -74,3 +74,17 @@ def test_case1_max_d_converges_at_first_order_in_h_and_dt(tmp_path):
     assert 0.9 < r["order"] < 1.6, r
     assert r["limit"] > q[-1]
     assert math.isclose(r["limit"], q[-1] + d2 / (2 ** r["order"] - 1), rel_tol=1e-12)
+
+
+@pytest.mark.slow
+def test_case1_to_3_s_refinement_sequence(tmp_path):
+    """The full-size sequence of docs/accuracy.md: Case I to t = 3 s at 32^2, 64^2, 128^2
+    with the step controls halved with h (about 20 min on 2 cores). max d rises with every
+    level and its differences shrink (0.0052, 0.0039 measured), Gamma likewise; the
+    sequence is slower than first order (observed 0.42 for max d), so no Richardson limit
+    is claimed for it."""
+    result = converge("case1", levels=3, end_time=3.0, out=tmp_path)
+    for q in ("d_max", "crack_energy"):
+        v = [lev[q] for lev in result["levels"]]
+        assert v[0] < v[1] < v[2], (q, v)
+        assert v[2] - v[1] < v[1] - v[0], (q, v)
