@@ -12,6 +12,7 @@ nav:
   - Home: index.md
   - Cases: cases.md
   - Validation: validation.md
+  - Accuracy: accuracy.md
   - Studies: studies.md
   - Modelling choices: modelling-choices.md
   - Stability: stability.md

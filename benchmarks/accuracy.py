@@ -1,7 +1,7 @@
 """Case I damage against mesh size, for the candidate causes of its mesh dependence.
 
     python -m benchmarks.accuracy diagnose [--grid short|full|time|all] [--out benchmarks/results]
-    python -m benchmarks.accuracy report [--out benchmarks/results]
+    python -m benchmarks.accuracy report [--out benchmarks/results] [--write docs/accuracy.md]
     python -m benchmarks.accuracy strip [--out benchmarks/results]
 
 ``diagnose`` runs Case I (paper §5.1) on a sequence of meshes for each variant of
@@ -41,10 +41,12 @@ VARIANTS = {
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
     "short": [(v, n, 0.5) for v in ("displacement", "pressure") for n in (16, 32, 64, 128)]
-    + [("pressure, graded", n, 0.5) for n in (16, 32, 64)]
+    + [("pressure, graded", n, 0.5) for n in (16, 32, 64, 128)]
     + [(v, n, 1.0) for v in ("pressure", "pressure, ramp 0.5 s") for n in (16, 32, 64)]
     + [("pressure, 9-point history", n, 0.5) for n in (16, 32, 64)],
-    "full": [(v, n, 34.2) for v in ("pressure", "pressure, graded") for n in (16, 32, 64)],
+    "full": [(v, n, 34.2) for v, n in (("pressure", 16), ("pressure", 32),
+                                         ("pressure, graded", 16), ("pressure, graded", 32),
+                                         ("pressure, graded", 64), ("pressure", 64))],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
@@ -209,13 +211,36 @@ def _d_at(run: dict, t: float) -> float:
     raise ValueError(f"run {run['variant']} n={run['n']} ends before t = {t}")
 
 
-def report(out: Path) -> str:
-    """Markdown tables of the stored runs, one per (end time, instant)."""
-    from ngcryo.convergence import richardson
+#: stored ``ngcryo converge`` results (``convergence.json`` copied here) and their commands
+CONVERGE = {
+    "converge-case1-16-0.5s.json": "ngcryo converge case1 --levels 3 --mesh-size 16 "
+                                   "--end-time 0.5",
+    "converge-case1-3s.json": "ngcryo converge case1 --levels 3 --end-time 3",
+    "converge-case2.json": "ngcryo converge case2 --levels 2",
+    "converge-case3.json": "ngcryo converge case3 --levels 2",
+    "converge-case4.json": "ngcryo converge case4 --levels 2",
+}
 
-    stored = [json.loads(p.read_text()) for p in sorted((out / "case1-diagnosis").glob("*.json"))]
-    runs = [r for r in stored if r.get("grid") != "time"]
-    timed = sorted((r for r in stored if r.get("grid") == "time"),
+
+def report_converge(out: Path) -> str:
+    """The stored refinement sequences as the tables ``ngcryo converge`` prints."""
+    from ngcryo.convergence import format_table
+
+    lines = []
+    for name, command in CONVERGE.items():
+        path = out / name
+        if path.exists():
+            lines += [f"\n**{command}**\n", format_table(json.loads(path.read_text()))]
+    return "\n".join(lines)
+
+
+def _stored(out: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted((out / "case1-diagnosis").glob("*.json"))]
+
+
+def report_time(out: Path) -> str:
+    """The time grid: max d against the step-control factor on one mesh."""
+    timed = sorted((r for r in _stored(out) if r.get("grid") == "time"),
                    key=lambda r: -r["time_factor"])
     lines = []
     if len(timed) >= 2:
@@ -229,6 +254,15 @@ def report(out: Path) -> str:
             lines.append(f"| {r['time_factor']:g} | {r['steps']} | "
                          f"{r['d_max']:.6f} | {change} |")
             prev = r["d_max"]
+    return "\n".join(lines)
+
+
+def report(out: Path) -> str:
+    """Markdown tables of the stored mesh sequences, one per end time."""
+    from ngcryo.convergence import richardson
+
+    runs = [r for r in _stored(out) if r.get("grid") != "time"]
+    lines = []
     for end in sorted({r["end_time"] for r in runs}):
         instants = [end]
         for t in instants:
@@ -262,6 +296,21 @@ def report(out: Path) -> str:
     return "\n".join(lines)
 
 
+def write_tables(page: Path, parts: dict) -> None:
+    """Put each rendered part between its markers in ``page`` (the rest is kept)."""
+    import re
+
+    text = page.read_text()
+    for name, body in parts.items():
+        pattern = re.compile(rf"(<!-- accuracy:{name} -->\n)(?:.*?\n)?(<!-- /accuracy:{name} -->)",
+                             re.S)
+        if not pattern.search(text):
+            raise ValueError(f"{page}: no '<!-- accuracy:{name} -->' ... "
+                             f"'<!-- /accuracy:{name} -->' markers")
+        text = pattern.sub(lambda m: m.group(1) + body.strip() + "\n" + m.group(2), text)
+    page.write_text(text)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.accuracy",
                                 description=__doc__.splitlines()[0])
@@ -271,6 +320,9 @@ def main(argv=None) -> int:
     d.add_argument("--out", default=str(HERE / "results"))
     r = sub.add_parser("report")
     r.add_argument("--out", default=str(HERE / "results"))
+    r.add_argument("--write", default=None, metavar="PAGE",
+                   help="replace the tables between the page's '<!-- accuracy:NAME -->' and "
+                        "'<!-- /accuracy:NAME -->' markers (NAME: mesh, time, converge)")
     st = sub.add_parser("strip")
     st.add_argument("--out", default=str(HERE / "results"))
     args = p.parse_args(argv)
@@ -279,7 +331,12 @@ def main(argv=None) -> int:
     elif args.command == "strip":
         print(strip(Path(args.out)))
     else:
-        print(report(Path(args.out)))
+        out = Path(args.out)
+        parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out)}
+        if args.write:
+            write_tables(Path(args.write), parts)
+        else:
+            print("\n".join(parts.values()))
     return 0
 
 
