@@ -24,7 +24,7 @@ Design notes
 ------------
 *History field H.* H lives on an ``IntegrationRuleSpace`` (one value per quadrature point of
 the damage form). Evaluating such a GridFunction anywhere but at its own points is
-silently wrong (NGSOLVE-NOTES, "History variable"), and so are default-rule integrals. The
+silently wrong (point evaluation returns 0), and so are default-rule integrals. The
 writers therefore never evaluate it directly: they use its L2 projection onto piecewise
 constants integrated with the space's own rule, ``H_K = int_K H dx_irs / |K|_irs`` (the
 element mean of the quadrature values; non-negative like H, but smoothing its peaks

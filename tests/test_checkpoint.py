@@ -1,4 +1,4 @@
-"""No run lost (issue 5): checkpoints, resume after SIGKILL, SIGINT/SIGTERM, atomic writes.
+"""No run lost: checkpoints, resume after SIGKILL, SIGINT/SIGTERM, atomic writes.
 
 Case I at 8 x 8 cells (dt = 0.01 s), a few tens of steps; about 30 s in all on 2 cores.
 

@@ -1,4 +1,4 @@
-"""Bad input through the command line and the run API (issue 5, "Bad input").
+"""Bad input through the command line and the run API.
 
 Each bad input yields exit status 2 and one line ``ngcryo: error: ...`` naming the
 parameter, its value and what is allowed -- before any finite-element space or form is

@@ -1,4 +1,4 @@
-"""The Newton solver's economies leave the solution unchanged (issue 4).
+"""The Newton solver's economies leave the solution unchanged.
 
 * ``Inverse.Update()`` (symbolic analysis reused) solves the *re-assembled* tangent exactly,
   for every direct solver that uses it (sparsecholesky; pardiso, non-symmetric and on a

@@ -1,4 +1,4 @@
-"""Property-based tests (hypothesis) of the input checks (issue 5, "Bad input").
+"""Property-based tests (hypothesis) of the input checks.
 
 Every generated parameter value and scene entry is either accepted -- and then what was
 stored is something the run can use -- or refused with a ``ValueError`` whose message names

@@ -1,8 +1,8 @@
-"""Stability matrix of issue 5 at CI size: hard settings of Case I (docs/stability.md).
+"""Stability matrix at CI size: hard settings of Case I (docs/stability.md).
 
 Every row builds Case I (``make_case("case1", ...)``) at ``CI_SIZE`` cells per side up to
 ``CI_END`` s (the 100x step row needs 2 s: its step is 2 s), changes one thing, and runs it
-with the cases' own step control. The contract (issue 5): the run either
+with the cases' own step control. The contract: the run either
 
 * completes -- then at every accepted step phi and d lie in [0, 1] within
   ``scene.bounds_tol`` (0.05, the cases' default; the measured excursion is recorded and

@@ -1,4 +1,4 @@
-"""What every step is checked for, and what the step report counts (issue 5).
+"""What every step is checked for, and what the step report counts.
 
 * det F = det(I + grad u) <= 0 at an integration point (an inverted element) and a
   non-finite damage history H are refused with a BoundsError, which cuts the step;

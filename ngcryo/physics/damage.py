@@ -6,7 +6,7 @@ Energy minimized in d for a frozen history field H:
 
 whose stationarity is G_c l lap d + 2 (1 - d) H - (G_c / l) d = 0 (with g_d = (1-d)^2).
 H = max(H_old, psi_0) is the largest *undegraded* elastic energy seen so far: the damage
-equation's driving term 2 (1 - d) H comes from -g_d'(d) psi_0 (NGSOLVE-NOTES).
+equation's driving term 2 (1 - d) H comes from -g_d'(d) psi_0.
 
 H lives on an ``IntegrationRuleSpace`` (one value per quadrature point), so the maximum is
 a true pointwise maximum, and the damage form is integrated with that same rule.

@@ -16,7 +16,7 @@ psi_el by a function of (F, p, d) only and has the same phi-derivative. Natural 
 
 p(phi) is evaluated at clamp(phi, 0, 1): with the paper's parameters the barrier f0 is tiny
 against the latent driving force, and an undershoot below 0 would otherwise run away
-(NGSOLVE-NOTES, "Model fact"); g(phi) is left unclamped so that it restores phi to [0, 1].
+(docs/modelling-choices.md, "Freezing field"); g(phi) is left unclamped so that it restores phi to [0, 1].
 The local terms are mass-lumped (vertex quadrature, ``lumped=True``): each node then feels
 only its own kinetic and reaction terms, which removes the Galerkin over/undershoots of a
 steep front (a discrete maximum principle for the implicit step).

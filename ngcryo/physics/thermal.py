@@ -23,7 +23,7 @@ entropy part 3 J^ph^(-1/3) K g_d ln J^e alpha(phi)) are an option (``thermoelast
 off by default: with the representative-case parameters their power is about
 3 T K alpha |d ln J^e/dt| ~ 1e3 W/m^3 against a latent power L |dphi/dt| ~ 1e7-1e8 W/m^3 in
 the front, so they change T by far less than the discretization error while making the
-(T, phi) linearization about 3x dearer (NGSOLVE-NOTES). The paper also drops the
+(T, phi) linearization about 3x dearer. The paper also drops the
 (1/M) phi_dot^2 dissipation term (its footnote); so does ngcryo.
 """
 
