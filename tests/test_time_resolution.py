@@ -50,11 +50,12 @@ def test_substep_converges_at_first_order_or_better():
 
 
 def test_damage_increment_bounds_the_change_of_d_per_step():
-    """With damage_increment 0.002 every accepted step changes d by at most 2 x 0.002 at any
-    node (a larger change is redone shorter), except steps at the floor dt_max/64; and it
-    takes more steps than the default 0.005."""
-    increment = 0.002
-    case = with_time_resolution(case1(n=4, end_time=0.06, dt=0.03), damage_increment=increment)
+    """With damage_increment 0.0005 every accepted step changes d by at most 2 x 0.0005 at
+    any node (a larger change is redone shorter), except steps at the floor dt_max/64; and
+    it takes more steps than the default 0.005 (Case I at 4 x 4 to 3 s, where d grows by
+    about 0.01 after its initial jump: 31 against 22 steps, measured)."""
+    increment = 0.0005
+    case = with_time_resolution(case1(n=4, end_time=3.0), damage_increment=increment)
     assert case.scene.time_step.target_change["d"] == increment
     sim = Simulation(case.scene)
     sim.initialise()
@@ -69,7 +70,7 @@ def test_damage_increment_bounds_the_change_of_d_per_step():
             checked += 1
         before = now
     assert checked >= 5
-    default = Simulation(case1(n=4, end_time=0.06, dt=0.03).scene)
+    default = Simulation(case1(n=4, end_time=3.0).scene)
     default.run()
     assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
 
