@@ -133,6 +133,32 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     return case
 
 
+#: version of the ``provenance`` entry of summary.json
+PROVENANCE_SCHEMA = 1
+
+
+def provenance(sim, options: dict | None = None) -> dict:
+    """Every input that decided a run, for its summary.json: the run options (case, mesh
+    size, dt, end time, ``--set`` values, ...), the resolved scene (material, solver,
+    staggered and step-control options, mesh size: ``ngcryo.checkpoint.fingerprint``), the
+    versions of ngcryo, NGSolve and numpy, and the git commit of the source tree when it
+    is a git checkout."""
+    import subprocess
+
+    commit = None
+    here = Path(__file__).resolve().parent
+    try:
+        done = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"],
+                              capture_output=True, text=True, timeout=5)
+        if done.returncode == 0:
+            commit = done.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"schema": PROVENANCE_SCHEMA, "options": dict(options or {}),
+            "scene": checkpoint.fingerprint(sim), "versions": checkpoint.versions(),
+            "git_commit": commit}
+
+
 # -- helpers ---------------------------------------------------------------------------------
 def _remove_temp_files(out: Path) -> None:
     """Hidden temporary files a killed writer left (never a complete output)."""
@@ -384,6 +410,7 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                     t_ref=case.t_R)
         data = output.summary(sim, wall, series=series)
         data["case"] = case.name
+        data["provenance"] = provenance(sim, run_options)
         data["status"] = ("complete" if complete else "interrupted" if failure is None
                           else f"failed: {failure}")
         output.write_summary(out / "summary.json", data)

@@ -71,6 +71,7 @@ __all__ = [
     "fingerprint",
     "load",
     "read_metadata",
+    "versions",
     "save",
 ]
 
@@ -272,7 +273,7 @@ def _state(sim) -> tuple[dict, dict]:
     return arrays, meta
 
 
-def _versions() -> dict:
+def versions() -> dict:
     import ngsolve
 
     from . import __version__
@@ -313,7 +314,7 @@ def save(sim, folder, extra_arrays: dict | None = None, extra: dict | None = Non
         np.savez(fh, **arrays)
     meta = {"format": FORMAT, "version": FORMAT_VERSION, "arrays": npz_name,
             "arrays_sha256": _sha256(npz), **meta, "extra": extra or {},
-            "versions": _versions(),
+            "versions": versions(),
             "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
     text = json.dumps(meta, indent=1)  # a non-finite counter is written as NaN/Infinity
     target = folder / METADATA
