@@ -64,6 +64,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--checkpoint-wall", type=float, default=None, metavar="S",
                    help="checkpoint at the first restart point after S seconds of wall "
                         "time (default 300; 0: never)")
+    r.add_argument("--json", action="store_true",
+                   help="print the run's summary.json to stdout instead of the short report "
+                        "(e.g. for | jq)")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a bar on a terminal only)")
     c = sub.add_parser("converge", help="run a case at refine = 0 .. LEVELS-1 and estimate "
@@ -268,7 +271,17 @@ def _run(args) -> int:
               f"{str(stop.out)!r}.\nngcryo: resume with: ngcryo run {args.case} --resume "
               f"{shlex.quote(str(out))}", file=sys.stderr)
         return stop.exit_status
-    print(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    crack = summary.get("crack_energy") or {}
+    print(f"{args.case}: {summary['status']} at t = {summary['time']:.6g} s in "
+          f"{summary['steps']} steps ({summary.get('substeps', 0)} substeps), "
+          f"{summary['wall_time']:.1f} s")
+    if summary.get("d_max") is not None:
+        gamma = f", crack energy {crack['end']:.4g} J/m" if crack.get("end") is not None else ""
+        print(f"max d {summary['d_max']:.6g}{gamma} (their discretization error: ngcryo "
+              f"converge {args.case}, docs/accuracy.md)")
     print(f"wrote {out}/: profiles.csv/.png, contours.png, series.csv/.png, vtk/, "
           "summary.json, checkpoint/")
     return 0
