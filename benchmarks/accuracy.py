@@ -1,6 +1,6 @@
 """Case I damage against mesh size, for the candidate causes of its mesh dependence.
 
-    python -m benchmarks.accuracy diagnose [--grid short|full|time|all] [--out benchmarks/results]
+    python -m benchmarks.accuracy diagnose [--grid short|full|l|time|all] [--out benchmarks/results]
     python -m benchmarks.accuracy report [--out benchmarks/results] [--write docs/accuracy.md]
     python -m benchmarks.accuracy strip [--out benchmarks/results]
 
@@ -29,14 +29,16 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-#: variant -> (history_energy, grading beta, boundary ramp [s], history rule order); the
-#: default is "pressure" (history at the 25 Gauss points of an order-4 rule per quad)
+#: variant -> (history_energy, grading beta, boundary ramp [s], history rule order[,
+#: material overrides]); the default is "pressure" (history at the 25 Gauss points of an
+#: order-4 rule per quad)
 VARIANTS = {
     "displacement": ("displacement", 0.0, 0.0, 4),
     "pressure": ("pressure", 0.0, 0.0, 4),
     "pressure, graded": ("pressure", 1.5, 0.0, 4),
     "pressure, ramp 0.5 s": ("pressure", 0.0, 0.5, 4),
     "pressure, 9-point history": ("pressure", 0.0, 0.0, 2),
+    "pressure, graded, l = 1 mm": ("pressure", 1.5, 0.0, 4, {"l": 1e-3}),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
@@ -47,6 +49,8 @@ GRIDS = {
     "full": [(v, n, 34.2) for v, n in (("pressure", 16), ("pressure", 32),
                                          ("pressure, graded", 16), ("pressure, graded", 32),
                                          ("pressure, graded", 64), ("pressure", 64))],
+    # the damage length resolved twice as well on the same meshes
+    "l": [("pressure, graded, l = 1 mm", n, 34.2) for n in (16, 32)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
@@ -137,8 +141,9 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     import ngcryo.simulation
     from ngcryo.physics.damage import DamageField
 
-    history_energy, grading, ramp, history_order = VARIANTS[variant]
-    kw = {"grading": grading}
+    history_energy, grading, ramp, history_order = VARIANTS[variant][:4]
+    overrides = VARIANTS[variant][4] if len(VARIANTS[variant]) > 4 else {}
+    kw = {"grading": grading, **overrides}
     if ramp:
         kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
     case = case1(n=n, end_time=end, **kw)
@@ -165,7 +170,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     where = [float(c) for c in sim.mesh.vertices[k].point]
     return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
-            "history_order": history_order,
+            "history_order": history_order, "overrides": overrides,
             "cells": int(sim.mesh.ne),
             "steps": sim.step_count, "wall": wall, "d_max": series[-1][1],
             "where": where, "series": series}
@@ -191,7 +196,7 @@ def diagnose(grid: str, out: Path) -> None:
                       f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
         if grid == "time":
             return
-    runs = GRIDS["short"] + GRIDS["full"] if grid == "all" else GRIDS[grid]
+    runs = GRIDS["short"] + GRIDS["full"] + GRIDS["l"] if grid == "all" else GRIDS[grid]
     for variant, n, end in runs:
         path = folder / f"{_key(variant, n, end)}.json"
         if path.exists():
@@ -316,7 +321,7 @@ def main(argv=None) -> int:
                                 description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("diagnose")
-    d.add_argument("--grid", choices=("short", "full", "time", "all"), default="short")
+    d.add_argument("--grid", choices=("short", "full", "l", "time", "all"), default="short")
     d.add_argument("--out", default=str(HERE / "results"))
     r = sub.add_parser("report")
     r.add_argument("--out", default=str(HERE / "results"))
