@@ -29,10 +29,11 @@ def test_case1_writes_outputs(case1_run):
 
 
 def test_case1_bounds(case1_run):
-    """0 <= phi, d <= 1 (within 1e-6) and T between the boundary and initial temperature."""
+    """0 <= phi <= 1 (within 1e-6; phi is not clipped: the lumped Allen-Cahn terms keep it
+    there) and T between the boundary and initial temperature. (d is projected onto
+    [d_old, 1] after every solve; that mechanism is tested in tests/test_damage.py.)"""
     _, _, s = case1_run
     assert s["phi_min"] >= -1e-6 and s["phi_max"] <= 1 + 1e-6
-    assert 0.0 <= s["d_max"] <= 1.0
     assert s["T_min"] >= 193.0 - 1e-6 and s["T_max"] <= 273.0 + 1e-6
 
 

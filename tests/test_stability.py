@@ -282,9 +282,10 @@ def _record(row: Row, tmp_path) -> dict:
                                               pytest.mark.xfail(strict=True, reason=r.xfail))
                                  for r in ROWS])
 def test_stability_row(row, tmp_path, record_property):
-    """Each hard setting completes with the invariants of the module docstring (and its own
-    expectation), or stops with a SimulationError that names block, step, residuals and a
-    remedy; its step-control statistics are recorded."""
+    """Each hard setting completes with the invariants of the module docstring and its own
+    expectation. The rows known to stop are strict expected failures: their stop must name
+    block, step, residuals and a remedy, and a row that starts to complete fails the
+    suite until its expectation is written down. Step-control statistics are recorded."""
     rec = _record(row, tmp_path)
     for key in ("outcome", "steps", "retries", "substeps", "substep_failures",
                 "substep_retries", "unconverged_steps", "wall", "d_max", "J_min",
@@ -293,9 +294,10 @@ def test_stability_row(row, tmp_path, record_property):
         record_property(key, value.item() if isinstance(value, np.generic) else value)
     print(_stats_line(rec))
     if rec["outcome"] == "stopped":
-        check_stopped(rec)
-        assert row.expect is None, f"{row.id} must complete: {rec['error']}"
-        return
+        check_stopped(rec)  # a stop must carry a complete diagnostic ...
+        # ... and is a failure of the row: every row must complete, except the strict
+        # expected failures (``Row.xfail``), whose stop this is
+        pytest.fail(f"{row.id} must complete: {rec['error']}")
     check_completed(rec)
     if row.expect is not None:
         row.expect(rec)
