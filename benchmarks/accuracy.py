@@ -48,7 +48,8 @@ GRIDS = {
     + [("pressure, 9-point history", n, 0.5) for n in (16, 32, 64)],
     "full": [(v, n, 34.2) for v, n in (("pressure", 16), ("pressure", 32),
                                          ("pressure, graded", 16), ("pressure, graded", 32),
-                                         ("pressure, graded", 64), ("pressure", 64))],
+                                         ("pressure, graded", 64), ("pressure", 64),
+                                         ("pressure, graded", 128))],
     # the damage length resolved twice as well on the same meshes
     "l": [("pressure, graded, l = 1 mm", n, 34.2) for n in (16, 32)],
 }
