@@ -1,6 +1,6 @@
 """Case I damage against mesh size, for the candidate causes of its mesh dependence.
 
-    python -m benchmarks.accuracy diagnose [--grid short|full|l|time|all] [--out benchmarks/results]
+    python -m benchmarks.accuracy diagnose [--grid short|full|l|beta|time|all] [--out benchmarks/results]
     python -m benchmarks.accuracy report [--out benchmarks/results] [--write docs/accuracy.md]
     python -m benchmarks.accuracy strip [--out benchmarks/results]
 
@@ -39,6 +39,7 @@ VARIANTS = {
     "pressure, ramp 0.5 s": ("pressure", 0.0, 0.5, 4),
     "pressure, 9-point history": ("pressure", 0.0, 0.0, 2),
     "pressure, graded, l = 1 mm": ("pressure", 1.5, 0.0, 4, {"l": 1e-3}),
+    "pressure, graded, beta x 16": ("pressure", 1.5, 0.0, 4, {"beta": 16 * 4e-3}),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
@@ -52,6 +53,8 @@ GRIDS = {
                                          ("pressure, graded", 128))],
     # the damage length resolved twice as well on the same meshes
     "l": [("pressure, graded, l = 1 mm", n, 34.2) for n in (16, 32)],
+    # a front 4x wider (sqrt(16)): does the whole-run sequence then converge?
+    "beta": [("pressure, graded, beta x 16", n, 34.2) for n in (16, 32, 64)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
@@ -197,7 +200,8 @@ def diagnose(grid: str, out: Path) -> None:
                       f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
         if grid == "time":
             return
-    runs = GRIDS["short"] + GRIDS["full"] + GRIDS["l"] if grid == "all" else GRIDS[grid]
+    runs = (GRIDS["short"] + GRIDS["full"] + GRIDS["l"] + GRIDS["beta"] if grid == "all"
+            else GRIDS[grid])
     for variant, n, end in runs:
         path = folder / f"{_key(variant, n, end)}.json"
         if path.exists():
@@ -322,7 +326,8 @@ def main(argv=None) -> int:
                                 description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("diagnose")
-    d.add_argument("--grid", choices=("short", "full", "l", "time", "all"), default="short")
+    d.add_argument("--grid", choices=("short", "full", "l", "beta", "time", "all"),
+                   default="short")
     d.add_argument("--out", default=str(HERE / "results"))
     r = sub.add_parser("report")
     r.add_argument("--out", default=str(HERE / "results"))
