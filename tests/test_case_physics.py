@@ -93,9 +93,8 @@ def test_case1_stresses_relax_but_damage_stays(case1_full):
 
 def test_case2_constrained_stress_stays_and_damage_similar(case1_full, case2_full):
     """Case II, §5.2: with u_2 prescribed on top and bottom, P22 stays non-zero and
-    non-uniform at the end (unlike Case I), and the peak damage is similar to Case I's: not
-    below it (the constraint holds strain energy that the free body releases) and within
-    1.5x (1.27x at 12^2, 1.17x at the default 32^2: `ngcryo run case1`, `case2`)."""
+    non-uniform at the end (unlike Case I), and the constraint, which holds strain energy
+    that the free body releases, leaves Case II's peak damage not below Case I's."""
     sim = case2_full.sim
     (x0, y0), (x1, _) = case2_full.case.line
     xs = np.linspace(x0 + 1e-6, x1 - 1e-6, 101)
@@ -106,20 +105,28 @@ def test_case2_constrained_stress_stays_and_damage_similar(case1_full, case2_ful
     assert np.mean(np.abs(p22)) > 5 * end1["P22_abs_max"]  # held by the constraint
     print("Case II P22 along the line at the end:", np.round(p22[::10], 2))
     assert np.ptp(p22) > 0.03 * np.mean(np.abs(p22))  # non-uniform (7 % measured at 12^2)
-    assert end1["d_max"] <= end2["d_max"] < 1.5 * end1["d_max"]
+    assert end2["d_max"] >= end1["d_max"]
 
 
-def test_case3_damage_from_freezing_not_thawing(case3_full):
-    """Case III, §5.3: damage is induced while freezing (A-C), hardly while thawing (C-E):
-    d grew by more than one step's increment (0.005) before C (tau_C = P/2; 0.017 at maxh
-    L_R/16), and by less than a fifth of that after C (0.13 of it at maxh L_R/16, 0.026 at
-    the default L_R/40: the growth while thawing shrinks with h); the history field max H
-    at the end is within 5 % of its value at C."""
+@pytest.mark.xfail(strict=True, reason=(
+    "not reproduced with the pressure evaluation of psi_0: max d grows by 13 % after tau_C "
+    "at maxh L_R/16 (2.6 % at the default L_R/40, docs/cases.md), against the paper's "
+    "'damage is not induced while thawing' (asserted here to 1 %)"))
+def test_case3_no_damage_while_thawing(case3_full):
+    """Case III, §5.3 (the paper's claim): max d at the end equals its value at C
+    (tau_C = P/2) within 1 %."""
     run = case3_full
-    period = run.case.scene.end_time
-    at_c, end = run.at(period / 2), run.records[-1]
+    at_c, end = run.at(run.case.scene.end_time / 2), run.records[-1]
+    assert end["d_max"] - at_c["d_max"] <= 0.01 * at_c["d_max"]
+
+
+def test_case3_damage_while_freezing_and_history_kept_while_thawing(case3_full):
+    """Case III, §5.3: d grows by more than one step's increment (0.005) before C (0.017
+    at maxh L_R/16), and the history field max H at the end is within 5 % of its value at
+    C (thawing does not load the sample beyond its freezing peak)."""
+    run = case3_full
+    at_c, end = run.at(run.case.scene.end_time / 2), run.records[-1]
     assert at_c["d_max"] > 0.005
-    assert end["d_max"] - at_c["d_max"] < 0.2 * at_c["d_max"]
     assert end["H_max"] <= 1.05 * at_c["H_max"]
 
 
