@@ -98,14 +98,16 @@ class RunInterrupted(RuntimeError):
 
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
               substep=None, damage_increment=None, refine: int = 0,
-              history_energy: str | None = None) -> Case:
+              history_energy: str | None = None, grading: float | None = None) -> Case:
     """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
     resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
 
     ``refine = K`` splits every cell K times (h / 2^K, grading kept) and halves the two step
     controls K times with it: the largest (T, phi) substep and the damage increment per
     step (the given ones, or the case's defaults), so that space and time are refined
-    together (``ngcryo converge``). ``history_energy``: ``Scene.history_energy`` (None keeps
+    together (``ngcryo converge``). ``grading``: case1/case2's cells graded towards the
+    edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
+    ``history_energy``: ``Scene.history_energy`` (None keeps
     the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation)."""
     if name not in CASES:
         raise ValueError(f"case {name!r}: allowed {sorted(CASES)}")
@@ -115,6 +117,11 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     kw = dict(overrides or {})
     if refine:
         kw["refine"] = refine
+    if grading is not None:
+        if name not in ("case1", "case2"):
+            raise ValueError(f"grading = {grading!r}: only case1 and case2 have a graded "
+                             f"mesh, not {name}")
+        kw["grading"] = grading
     if mesh_size is not None:
         kw["n" if name in ("case1", "case2") else "maxh"] = mesh_size
     if dt is not None:

@@ -162,7 +162,7 @@ def _resumed_options(args, given: dict) -> dict:
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
                       ("substep", "--substep"), ("damage_increment", "--damage-increment"),
                       ("refine", "--refine"), ("history_energy", "--history-energy"),
-                      ("set", "--set")):
+                      ("grading", "--grading"), ("set", "--set")):
         value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
@@ -220,12 +220,9 @@ def _converge(args) -> int:
     """``ngcryo converge CASE``: the table on stdout, convergence.json in --out."""
     from .convergence import converge, format_table
 
-    overrides = _overrides(args.set)
-    if args.grading is not None:
-        overrides["grading"] = _grading(args)
     result = converge(args.case, args.levels, args.end_time, args.out, _mesh_size(args),
-                      overrides, progress=False, resume=args.resume,
-                      history_energy=args.history_energy)
+                      _overrides(args.set), progress=False, resume=args.resume,
+                      history_energy=args.history_energy, grading=_grading(args))
     print(format_table(result))
     return 0
 
@@ -234,8 +231,6 @@ def _run(args) -> int:
     from .case_runner import RunInterrupted, make_case, run_case
 
     overrides = _overrides(args.set)
-    if args.grading is not None:
-        overrides["grading"] = _grading(args)
     size = _mesh_size(args)
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
@@ -251,6 +246,8 @@ def _run(args) -> int:
         options["refine"] = args.refine
     if args.history_energy is not None:
         options["history_energy"] = args.history_energy
+    if args.grading is not None:
+        options["grading"] = _grading(args)
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
@@ -258,7 +255,8 @@ def _run(args) -> int:
         out = args.out or f"results/{args.case}"
     case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
                      options["set"], options.get("substep"), options.get("damage_increment"),
-                     options.get("refine", 0), options.get("history_energy"))
+                     options.get("refine", 0), options.get("history_energy"),
+                     options.get("grading"))
     wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

@@ -95,7 +95,8 @@ def _profile_errors(levels: list[dict]) -> dict:
 
 def converge(name: str, levels: int = 3, end_time: float | None = None, out=None,
              mesh_size=None, overrides: dict | None = None, progress: bool | None = False,
-             resume: bool = False, history_energy: str | None = None) -> dict:
+             resume: bool = False, history_energy: str | None = None,
+             grading: float | None = None) -> dict:
     """Run ``name`` at ``refine = 0 .. levels - 1`` and estimate the error of each level.
 
     Writes ``out/level<k>/`` (the run folders) and ``out/convergence.json``; returns the
@@ -110,7 +111,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
     rows = []
     for k in range(levels):
         case = make_case(name, mesh_size, None, end_time, overrides, refine=k,
-                         history_energy=history_energy)
+                         history_energy=history_energy, grading=grading)
         folder = out / f"level{k}"
         summary_path = folder / "summary.json"
         if resume and summary_path.exists():
@@ -132,7 +133,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
                      "crack_energy": crack.get("end") if isinstance(crack, dict) else None,
                      "profiles": _profiles(folder / "profiles.csv")})
     result = {"case": name, "end_time": end_time, "mesh_size": mesh_size,
-              "history_energy": history_energy or "pressure",
+              "history_energy": history_energy or "pressure", "grading": grading,
               "overrides": dict(overrides or {}),
               "levels": [{k: v for k, v in r.items() if k != "profiles"} for r in rows]}
     for q in ("d_max", "crack_energy"):

@@ -212,13 +212,12 @@ def build_case(inputs: dict):
         kw["period"] = inputs["period"]
     if "boundary_temperature" in inputs:
         kw["boundary_temperature"] = inputs["boundary_temperature"]
-    if "grading" in inputs:
-        kw["grading"] = inputs["grading"]
     if "cooling_rate" in inputs:
         kw["boundary_temperature"] = cooling_ramp(inputs["T_warm"], inputs["T_cold"],
                                                   inputs["cooling_rate"], inputs["hold_time"])
     return make_case(name, inputs.get("mesh_size"), inputs.get("dt"), inputs.get("end_time"), kw,
-                     inputs.get("substep"), inputs.get("damage_increment"))
+                     inputs.get("substep"), inputs.get("damage_increment"),
+                     grading=inputs.get("grading"))
 
 
 def _one_line(err) -> str:
