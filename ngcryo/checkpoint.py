@@ -72,7 +72,9 @@ __all__ = [
     "load",
     "read_metadata",
     "versions",
+    "restore",
     "save",
+    "state",
 ]
 
 FORMAT = "ngcryo-checkpoint"
@@ -231,7 +233,7 @@ def _step_info(entry: dict):
                     list(entry["failures"]), entry["wall"])
 
 
-def _state(sim) -> tuple[dict, dict]:
+def state(sim) -> tuple[dict, dict]:
     """(arrays, metadata) of the simulation's restartable state."""
     if not getattr(sim, "_initialised", False):
         raise ValueError("checkpoint.save: the simulation is not initialised (call "
@@ -305,7 +307,7 @@ def save(sim, folder, extra_arrays: dict | None = None, extra: dict | None = Non
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    arrays, meta = _state(sim)
+    arrays, meta = state(sim)
     for name, value in (extra_arrays or {}).items():
         arrays[f"extra/{name}"] = np.asarray(value)
     npz_name = f"state-{int(sim.step_count):07d}.npz"
@@ -388,7 +390,16 @@ def load(sim, folder) -> Checkpoint:
         raise ValueError(f"checkpoint {str(folder)!r}: blocks "
                          f"{[b['name'] for b in meta['blocks']]} differ from this scene's "
                          f"{[b.name for b in sim.blocks]}")
-    # everything checked: restore
+    restore(sim, arrays, meta)
+    extra_arrays = {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}
+    return Checkpoint(folder, meta, extra_arrays, meta.get("extra", {}))
+
+
+def restore(sim, arrays: dict, meta: dict) -> None:
+    """Put the restartable state ``(arrays, meta)`` (as :func:`state` returns it, or as
+    :func:`load` read it) into ``sim``, without the scene checks of :func:`load`: the
+    vectors must fit ``sim``'s spaces. ``ngcryo.adaptivity`` uses it after moving the
+    state to a new mesh."""
     for sym, gf in sim.store.gf.items():
         _set(gf, arrays[f"gf/{sym}"], f"gf/{sym}")
         _set(sim.store.gf_old[sym], arrays[f"gf_old/{sym}"], f"gf_old/{sym}")
@@ -418,5 +429,3 @@ def load(sim, folder) -> Checkpoint:
                                  for sym, values in carry.items()} or None)
     sim.history = [_step_info(e) for e in meta["history"]]
     sim._initialised = True  # steps() must not re-initialise
-    extra_arrays = {k[len("extra/"):]: v for k, v in arrays.items() if k.startswith("extra/")}
-    return Checkpoint(folder, meta, extra_arrays, meta.get("extra", {}))
