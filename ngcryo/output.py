@@ -49,10 +49,7 @@ i.e. the peaks of the sampled values (not the maximum over quadrature points).
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +59,8 @@ from ngsolve import x as _X
 from ngsolve import y as _Y
 from ngsolve import z as _Z
 
-from .io import atomic_path, save_figure, write_csv
+from .io import atomic_path, panels, save_figure, write_csv, write_json
+from .io.vtk import STAGING, VTUSeriesWriter, as_point_data
 
 __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_FIELDS",
            "SCALAR_NAMES", "SERIES_COLUMNS", "STAGING", "UNITS", "LineProfileRecorder",
@@ -70,8 +68,6 @@ __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_F
            "line_profile", "project_history", "scalar_fields", "summary", "vertex_values",
            "write_summary"]
 
-#: hidden folder of a VTKSeries where a file is written before its rename into place
-STAGING = ".partial"
 #: scalar output names, in plotting order, and the field each needs
 SCALAR_NAMES = {"T": "thermal", "phi": "freezing", "d": "damage", "P11": "mechanics",
                 "P22": "mechanics", "P12": "mechanics", "P21": "mechanics",
@@ -457,16 +453,7 @@ class LineProfileRecorder:
         return save_figure(fig, path)
 
 
-def _figure(npanels: int, ncols: int, size):
-    """A pyplot-free Agg figure with npanels axes (a flat list, extra ones hidden later)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    nrows = -(-npanels // ncols)
-    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = list(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel())
-    return fig, axes
+_figure = panels  # (the name used below)
 
 
 # -- vertex sampling and contour plots -------------------------------------------------------
@@ -672,9 +659,6 @@ class VTKSeries:
     def __init__(self, sim, folder, names=None, basename: str = "fields",
                  with_displacement: bool = True):
         self.sim = sim
-        self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.basename = basename
         self.names = _resolve(sim, names)
         self._history = _history_projection(sim) if "H" in self.names else None
         self._coefs = {n: _scalar_cf(sim, n, self._history) for n in self.names}
@@ -682,17 +666,19 @@ class VTKSeries:
             self._coefs["u"] = sim.quantity("u")
         self.labels = list(self._coefs)
         self._sampling = _VertexSampling(sim.mesh)
-        self._cells = self._sampling.cells()
         points = np.zeros((self._sampling.flat.size, 3), dtype=np.float32)
         points[:, :sim.mesh.dim] = self._sampling.points[self._sampling.flat]
-        self._points = points
-        self._staging = self.folder / STAGING
-        self._staging.mkdir(exist_ok=True)
-        self.series: list[tuple[float, str]] = []
+        self.writer = VTUSeriesWriter(folder, points, self._sampling.cells(), basename)
+
+    folder = property(lambda self: self.writer.folder)
+    basename = property(lambda self: self.writer.basename)
+    pvd = property(lambda self: self.writer.pvd)
+    _staging = property(lambda self: self.writer._staging)
 
     @property
-    def pvd(self) -> Path:
-        return self.folder / f"{self.basename}.pvd"
+    def series(self) -> list:
+        """The written (time [s], file name) pairs."""
+        return self.writer.series
 
     def _check_finite(self) -> None:
         vectors = dict(self.sim.store.gf)
@@ -705,21 +691,9 @@ class VTKSeries:
                 raise ValueError(f"VTKSeries.write: {sym} has {bad} non-finite value(s) at "
                                  f"t = {self.sim.t:.6g} s; refusing to write")
 
-    def _expected_file(self) -> str:
-        k = len(self.series)
-        return f"{self.basename}.vtu" if k == 0 else f"{self.basename}_step{k:05d}.vtu"
-
     def _write_file(self, path: Path) -> None:
         """Write the current fields to the VTU file ``path``."""
-        import meshio
-
-        data = {}
-        for name, values in self._sampling.evaluate(self._coefs).items():
-            if values.ndim == 2 and values.shape[1] < 3:  # ParaView's vectors have 3
-                values = np.hstack([values, np.zeros((values.shape[0], 3 - values.shape[1]))])
-            data[name] = np.ascontiguousarray(values, dtype=np.float32)
-        meshio.write(str(path), meshio.Mesh(self._points, self._cells, point_data=data),
-                     file_format="vtu", binary=True, compression="zlib")
+        self.writer.write_vtu(path, as_point_data(self._sampling.evaluate(self._coefs)))
 
     def write(self, time: float | None = None) -> Path:
         """Write the current fields at ``time`` [s] (default ``sim.t``); returns the .vtu.
@@ -733,61 +707,19 @@ class VTKSeries:
         self._check_finite()
         if self._history is not None:
             self._history.update()
-        self._staging.mkdir(exist_ok=True)
-        self._clear_staging()  # an earlier write killed mid-way
-        name = self._expected_file()  # NGSolve's naming, also after a resume
-        try:
-            staged = self._staging / name
-            self._write_file(staged)
-            os.replace(staged, self.folder / name)
-        finally:
-            self._clear_staging()  # a partial file of a failed write
-        self.series.append((t, name))
-        self._write_pvd()
-        return self.folder / name
+        return self.writer.write(t, lambda path: self._write_file(path))
 
     def state(self) -> list:
         """The written (time [s], file name) pairs, JSON-serializable (for a checkpoint)."""
-        return [[float(t), str(name)] for t, name in self.series]
+        return self.writer.state()
 
     def restore(self, series) -> None:
-        """Continue the series of a checkpoint: ``series`` as returned by :meth:`state`.
-
-        .vtu files of this series not listed (written after the checkpoint by a run that was
-        then killed) are removed; the .pvd is rewritten.
-        """
-        self.series = [(float(t), str(name)) for t, name in series]
-        keep = {name for _, name in self.series}
-        for path in self.folder.glob(f"{self.basename}*.vtu"):
-            if path.name not in keep:
-                path.unlink()
-        missing = [name for name in keep if not (self.folder / name).is_file()]
-        if missing:
-            raise ValueError(f"VTKSeries.restore: files {sorted(missing)} of the checkpoint are "
-                             f"missing in {self.folder}")
-        if self.series:
-            self._write_pvd()
-        elif self.pvd.exists():
-            self.pvd.unlink()
-
-    def _clear_staging(self) -> None:
-        for stale in self._staging.iterdir():
-            stale.unlink()
+        """Continue the series of a checkpoint (:meth:`VTUSeriesWriter.restore`)."""
+        self.writer.restore(series)
 
     def close(self) -> None:
         """Remove the staging folder (a later :meth:`write` makes it again)."""
-        if self._staging.is_dir():
-            self._clear_staging()
-            self._staging.rmdir()
-
-    def _write_pvd(self) -> None:
-        root = ET.Element("VTKFile", type="Collection", version="1.0",
-                          byte_order="LittleEndian")
-        coll = ET.SubElement(root, "Collection")
-        for t, name in self.series:
-            ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=name)
-        with atomic_path(self.pvd) as tmp:
-            ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+        self.writer.close()
 
     def __call__(self, sim, info) -> None:
         """Callback form: write every accepted step (filter with ``scene.output_times``)."""
@@ -1104,7 +1036,4 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
 
 def write_summary(path, data: dict) -> Path:
     """Write ``data`` as indented, strict JSON (no NaN), atomically; returns the path."""
-    text = json.dumps(data, indent=2, allow_nan=False, sort_keys=False)
-    with atomic_path(path) as tmp:
-        tmp.write_text(text + "\n")
-    return Path(path)
+    return write_json(path, data)

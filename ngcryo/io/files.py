@@ -1,17 +1,17 @@
-"""Files that appear complete or not at all: atomic writes, CSV tables, PNG figures.
+"""Files that appear complete or not at all: atomic writes, CSV and JSON tables.
 
 Every output of ngcryo (run folders, checkpoints, study tables, validation curves) is
-written through :class:`atomic_path`; figures are made with :func:`figure`, a pyplot-free
-matplotlib figure that leaves the backend of a user's session (e.g. a Jupyter kernel) alone.
+written through :class:`atomic_path`.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 from pathlib import Path
 
-__all__ = ["write_csv", "save_figure", "figure", "atomic_path", "TEMP_GLOB"]
+__all__ = ["TEMP_GLOB", "atomic_path", "write_csv", "write_json"]
 
 
 #: pattern of the temporary files of :class:`atomic_path` (a killed writer may leave one)
@@ -64,18 +64,9 @@ def write_csv(path: str | Path, columns: dict, header: str = "") -> Path:
     return Path(path)
 
 
-def figure(size=(5.0, 3.6)):
-    """(fig, ax): one-axes matplotlib figure on an Agg canvas, without pyplot."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots()
-
-
-def save_figure(fig, path: str | Path) -> Path:
-    """Save a matplotlib figure atomically as PNG."""
+def write_json(path: str | Path, data) -> Path:
+    """Write ``data`` as indented, strict JSON (no NaN: ValueError), atomically."""
+    text = json.dumps(data, indent=2, allow_nan=False, sort_keys=False)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
+        tmp.write_text(text + "\n")
     return Path(path)
