@@ -38,6 +38,7 @@ No run lost (docs/stability.md, "No run lost"):
 from __future__ import annotations
 
 import dataclasses
+import logging
 import shutil
 import signal
 import sys
@@ -45,13 +46,11 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from . import checkpoint
+from . import pipeline as pl
 from .cases import CASES, Case, with_time_resolution
-from .errors import SimulationError
 from .simulation import Simulation
-from .io import TEMP_GLOB, write_csv
+from .io import TEMP_GLOB
 
 __all__ = [
     "CHECKPOINT_FOLDER",
@@ -60,7 +59,10 @@ __all__ = [
     "RunInterrupted",
     "make_case",
     "run_case",
+    "warn_without_pardiso",
 ]
+
+log = logging.getLogger("ngcryo")
 
 #: files written by :func:`run_case` (removed by ``overwrite``)
 RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "series.csv",
@@ -166,23 +168,32 @@ def provenance(sim, options: dict | None = None) -> dict:
             "git_commit": commit}
 
 
+_PARDISO_CHECKED = False
+
+
+def warn_without_pardiso() -> bool:
+    """Warn once per process (logger ``ngcryo``) when NGSolve cannot load MKL's pardiso:
+    the blocks then factorize with umfpack and sparsecholesky, which give the same results
+    more slowly (``pip install 'ngcryo[mkl]'``; the measured ratio is in the README).
+    Returns whether pardiso is available."""
+    global _PARDISO_CHECKED
+    from .solvers.block import available_inverse
+
+    ok = available_inverse(False) == "pardiso"
+    if not ok and not _PARDISO_CHECKED:
+        log.warning("MKL's pardiso is not available: the direct solves use umfpack and "
+                    "sparsecholesky (same results, slower); install it with pip install "
+                    "'ngcryo[mkl]'")
+    _PARDISO_CHECKED = True
+    return ok
+
+
 # -- helpers ---------------------------------------------------------------------------------
 def _remove_temp_files(out: Path) -> None:
     """Hidden temporary files a killed writer left (never a complete output)."""
     for tmp in list(out.rglob(TEMP_GLOB)):
         if tmp.is_file():
             tmp.unlink()
-
-
-def _evolution_panel(sim, case: Case, out: Path) -> None:
-    """Contour panels of the paper's fields at an output instant (the appendix's time
-    evolution): ``evolution/contours_tau<tau>.png``."""
-    from . import output
-
-    tau = sim.t / case.t_R
-    (out / "evolution").mkdir(exist_ok=True)
-    output.contour_plot(sim, out / "evolution" / f"contours_tau{tau:.4g}.png",
-                        title=f"{case.name}, t = {sim.t:.4g} s (tau = {tau:.4g})")
 
 
 def _clear_run(out: Path) -> None:
@@ -223,7 +234,7 @@ class _Signals:
         self._old = {}
 
 
-class _Progress:
+class _Progress(pl.Output):
     """tqdm bar of simulated time / end time; postfix: step size, step, Newton iterations
     and staggered passes of the last step, retries so far. Refreshed at most every second
     on a terminal and every 30 s otherwise (log files stay readable)."""
@@ -244,6 +255,14 @@ class _Progress:
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.4g}/"
                                        "{total:.4g} s [{elapsed}<{remaining}{postfix}]")
 
+    def step(self, loop, info) -> None:
+        self.update(info)
+
+    def close(self, loop=None) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
     def update(self, info) -> None:
         self.retries += info.retries
         if self.bar is None:
@@ -259,15 +278,6 @@ class _Progress:
             self.bar.write(message, file=sys.stderr)
         else:
             print(message, file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
-def _matches(t: float, instants) -> bool:
-    return any(abs(t - s) <= 1e-9 * max(s, 1e-300) for s in instants)
 
 
 # -- the run ---------------------------------------------------------------------------------
@@ -327,95 +337,39 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                          "another folder")
     t0 = time.perf_counter()
     sim = Simulation(case.scene)  # validates the scene before anything is written
+    warn_without_pardiso()
     bar = _Progress(False, case.name, case.scene.end_time, 0.0)  # messages until the bar
     signals = _Signals(handle_signals, lambda message: bar.write(message))
     try:
+        ck = None
         if resume:
             ck = checkpoint.load(sim, ck_dir)  # ValueError (scene mismatch) before any write
-        elif overwrite and out.exists():
-            _clear_run(out)
-        out.mkdir(parents=True, exist_ok=True)
-        _remove_temp_files(out)
-        recorder = output.LineProfileRecorder(case.line[0], case.line[1], case.instants)
-        vtk = output.VTKSeries(sim, out / "vtk")
-        series = output.SeriesRecorder(sim, out / "series.csv")
-        probe = {"time": [], "psi_el": [], "phi": []}
-        wall_before = 0.0
-        if resume:
-            recorder.load_arrays({k[len("profiles/"):]: v for k, v in ck.extra_arrays.items()
-                                  if k.startswith("profiles/")})
-            vtk.restore(ck.extra.get("vtk", []))
-            # (rows after the checkpoint, written by the killed run, are dropped and redone)
-            series.restore({k[len("series/"):]: v for k, v in ck.extra_arrays.items()
-                            if k.startswith("series/")})
-            probe = {k: [float(v) for v in ck.extra_arrays.get(f"probe/{k}", [])]
-                     for k in probe}
-            wall_before = float(ck.extra.get("wall", 0.0))
             run_options = ck.extra.get("run", options or {})
         else:
             run_options = options or {}
-            sim.initialise()
-            recorder.record(sim, time=0.0)
-            vtk.write(0.0)
-            series.start()  # the header; one row per accepted step follows
-            _evolution_panel(sim, case, out)
-
-        def save_checkpoint(complete: bool = False):
-            arrays = {f"profiles/{k}": v for k, v in recorder.to_arrays().items()}
-            arrays.update({f"probe/{k}": np.asarray(v, dtype=float) for k, v in probe.items()})
-            arrays.update({f"series/{k}": v for k, v in series.to_arrays().items()})
-            extra = {"case": case.name, "run": run_options, "vtk": vtk.state(),
-                     "wall": wall_before + time.perf_counter() - t0, "complete": complete}
-            checkpoint.save(sim, ck_dir, arrays, extra)
-
-        bar = _Progress(progress, case.name, case.scene.end_time, sim.t)
-        last_checkpoint = time.perf_counter()
-        restart_every = checkpoint_every or RESTART_EVERY
-        failure = None
-        try:
-            for info in sim.steps():
-                recorder(sim, info)
-                series(sim, info)
-                at_instant = _matches(info.time, case.instants)
-                if at_instant:
-                    vtk.write(info.time)
-                    _evolution_panel(sim, case, out)
-                if case.probe is not None:
-                    pt = sim.mesh(*case.probe)
-                    probe["time"].append(info.time)
-                    probe["psi_el"].append(float(sim.quantity("psi_el")(pt)))
-                    probe["phi"].append(float(sim.quantity("phi")(pt)))
-                bar.update(info)
-                now = time.perf_counter()
-                restart_point = at_instant or sim.step_count % restart_every == 0
-                if restart_point:
-                    sim.refresh_tangents()
-                if signals.signum is not None or (restart_point and (
-                        at_instant or checkpoint_every
-                        or (checkpoint_wall and now - last_checkpoint >= checkpoint_wall))):
-                    save_checkpoint()
-                    last_checkpoint = now
-                if signals.signum is not None:
-                    break
-        except SimulationError as err:  # the run cannot go on: keep what it computed
-            failure = err
-            save_checkpoint()
-        finally:
-            bar.close()
-        complete = sim.t >= case.scene.end_time * (1 - 1e-12)
-        if complete:  # (an interrupted run was checkpointed in the loop)
-            save_checkpoint(complete=True)
-        vtk.close()
-        wall = wall_before + time.perf_counter() - t0
-        recorder.write_csv(out / "profiles.csv", t_ref=case.t_R)
-        recorder.plot(out / "profiles.png", t_ref=case.t_R)
-        output.contour_plot(sim, out / "contours.png", title=f"{case.name}, t = {sim.t:.4g} s")
+            if overwrite and out.exists():
+                _clear_run(out)
+        out.mkdir(parents=True, exist_ok=True)
+        _remove_temp_files(out)
+        bar = _Progress(progress, case.name, case.scene.end_time,
+                        sim.t if resume else 0.0)
+        series = pl.Series(out / "series.csv", plot=out / "series.png",
+                           title=f"{case.name}: integral quantities", t_ref=case.t_R)
+        outputs = [pl.Profiles(case.line[0], case.line[1], case.instants, out, t_ref=case.t_R),
+                   series, pl.VTK(out / "vtk"), pl.Contours(out, case.name, case.t_R)]
         if case.probe is not None:
-            write_csv(out / "probe.csv", probe,
-                      header=f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")
-        series.plot(out / "series.png", title=f"{case.name}: integral quantities",
-                    t_ref=case.t_R)
-        data = output.summary(sim, wall, series=series)
+            outputs.append(pl.Probe(case.probe, out / "probe.csv", header=(
+                f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")))
+        outputs += [bar, pl.Checkpoints(ck_dir, every=checkpoint_every or RESTART_EVERY,
+                                        write_every=bool(checkpoint_every),
+                                        wall=checkpoint_wall,
+                                        extra={"case": case.name, "run": run_options})]
+        loop = pl.RunLoop(sim, outputs, instants=case.instants,
+                          should_stop=lambda: signals.signum is not None)
+        loop.t0 = t0
+        loop.run(ck)
+        complete, failure = loop.complete, loop.failure
+        data = output.summary(sim, loop.wall, series=series.recorder)
         data["case"] = case.name
         data["provenance"] = provenance(sim, run_options)
         data["status"] = ("complete" if complete else "interrupted" if failure is None

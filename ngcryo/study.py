@@ -232,90 +232,6 @@ def _base_row(payload: dict) -> dict:
             "host": socket.gethostname(), "ngcryo_version": __version__}
 
 
-class _RunTracker:
-    """Metrics that need the whole history: peak stresses, the freezing time."""
-
-    def __init__(self, sim, cfg: dict):
-        from ngsolve import CoefficientFunction, Integrate
-
-        self.sim = sim
-        self.cfg = cfg
-        self.mesh = sim.mesh
-        self.area = Integrate(CoefficientFunction(1.0), self.mesh)
-        self.peaks = None
-        self._sample = None
-        if "mechanics" in sim.fields and self.mesh.dim == 2:
-            try:  # compiled (P11, P22, P12, psi_el) at every element vertex: ~1 ms per step
-                from .output import _VertexSampling
-
-                P = sim.quantity("P")
-                cf = CoefficientFunction((P[0], P[3], P[1], sim.quantity("psi_el"))).Compile()
-                mp = _VertexSampling(self.mesh).mp
-                self._sample = lambda: _abs_max_columns(cf(mp), 4)
-                self.peaks = [0.0] * 4
-            except Exception:  # noqa: BLE001 - fall back to the end values of summary()
-                self._sample = None
-        self.freeze_time = None
-        self._last = None  # (t, measure)
-
-    def phi_measure(self) -> float | None:
-        if "phi" not in self.sim.store.gf:
-            return None
-        phi = self.sim.store.gf["phi"]
-        how = self.cfg["freeze_measure"]
-        if how == "mean":
-            from ngsolve import Integrate
-            return float(Integrate(phi, self.mesh)) / self.area
-        values = phi.vec.FV().NumPy()
-        return float(values.max() if how == "max" else values.min())
-
-    def observe(self, t: float) -> None:
-        if self._sample is not None:
-            self.peaks = [max(a, b) for a, b in zip(self.peaks, self._sample())]
-        m = self.phi_measure()
-        if m is not None and self.freeze_time is None:
-            thr = self.cfg["freeze_threshold"]
-            if m <= thr:
-                if self._last is None or self._last[1] == m:
-                    self.freeze_time = t
-                else:  # linear interpolation between the last two observations
-                    t0, m0 = self._last
-                    self.freeze_time = t0 + (t - t0) * (m0 - thr) / (m0 - m)
-            self._last = (t, m)
-
-    def finish(self, wall: float) -> dict:
-        from ngsolve import IfPos, Integrate
-
-        from .output import summary
-
-        s = summary(self.sim, wall)
-        out = {k: s.get(k) for k in ("d_max", "phi_min", "T_min", "T_max", "P11_abs_max",
-                                      "P22_abs_max", "P12_abs_max", "psi_el_max")}
-        if self.peaks is not None:
-            for name, v in zip(("P11_abs_max", "P22_abs_max", "P12_abs_max", "psi_el_max"),
-                               self.peaks):
-                out[name] = max(v, out.get(name) or 0.0)
-        if "d" in self.sim.store.gf:
-            d = self.sim.store.gf["d"]
-            thr = self.cfg["damage_threshold"]
-            order = 2 * d.space.globalorder + 6  # the indicator is discontinuous: many points
-            out["damaged_fraction"] = float(Integrate(IfPos(d - thr, 1.0, 0.0), self.mesh,
-                                                      order=order)) / self.area
-        if "phi" in self.sim.store.gf:
-            out["phi_mean"] = float(Integrate(self.sim.store.gf["phi"], self.mesh)) / self.area
-        out["freeze_time"] = self.freeze_time
-        out.update(sim_time=s["time"], steps=s["steps"], retries=s["retries"],
-                   newton_iterations=int(sum(s["newton_iterations"].values())))
-        return out
-
-
-def _abs_max_columns(values, ncol: int) -> list[float]:
-    import numpy as np
-
-    v = np.abs(np.asarray(values, dtype=float).reshape(-1, ncol))
-    return [float(x) for x in v.max(axis=0)]
-
-
 def execute_run(payload: dict) -> dict:
     """Run one study point in this process and return its results row (never raises for a
     failure of the run itself: the row then has ``status = "failed"`` and the error).
@@ -328,17 +244,17 @@ def execute_run(payload: dict) -> dict:
     try:
         import ngsolve
 
+        from .pipeline import RunLoop, StudyMetrics
         from .simulation import Simulation
 
         ngsolve.SetNumThreads(int(payload.get("threads", 1)))
         case = build_case(payload["inputs"])
         sim = Simulation(case.scene)
-        tracker = _RunTracker(sim, payload["metrics"])
-        sim.initialise()
-        tracker.observe(0.0)
-        for info in sim.steps():
-            tracker.observe(info.time)
-        row.update(tracker.finish(time.perf_counter() - t0))
+        metrics = StudyMetrics(payload["metrics"])
+        loop = RunLoop(sim, [metrics]).run()
+        if loop.failure is not None:
+            raise loop.failure
+        row.update(metrics.row(time.perf_counter() - t0))
         row["status"] = "ok"
     except Exception as err:  # noqa: BLE001 - a failed run is a result, not a crash
         row["error"] = _one_line(err)

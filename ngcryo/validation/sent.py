@@ -29,6 +29,7 @@ import numpy as np
 from ..geometry import sent_mesh
 from ..parameters import sent_validation
 from ..scene import DisplacementBC, Scene, TimeStepOptions
+from ..pipeline import Callback, RunLoop
 from ..simulation import Simulation
 from ..solvers.staggered import StaggeredOptions
 
@@ -90,7 +91,8 @@ def run_sent(scene: Scene, stop_after_drop: float = 0.5, progress=None) -> dict:
     sim = Simulation(scene)
     out = {"U_mm": [0.0], "F_kN": [0.0], "passes": [], "max_d": [], "unconverged_steps": 0}
     top = next(bc for bc in scene.displacement if bc.region == "top" and bc.component == 1)
-    for info in sim.steps():
+
+    def record(loop, info):
         U = top.value(info.time)
         F = sim.reaction_force("top", 1) * MM / 1e3
         out["U_mm"].append(U / MM)
@@ -101,8 +103,11 @@ def run_sent(scene: Scene, stop_after_drop: float = 0.5, progress=None) -> dict:
         if progress:
             progress(info, U, F)
         peak = max(out["F_kN"])
-        if F < stop_after_drop * peak and peak > 0:
-            break
+        return F < stop_after_drop * peak and peak > 0  # broken: stop
+
+    loop = RunLoop(sim, [Callback(record)]).run()
+    if loop.failure is not None:
+        raise loop.failure
     i = int(np.argmax(out["F_kN"]))
     out["peak_kN"] = out["F_kN"][i]
     out["U_at_peak_mm"] = out["U_mm"][i]

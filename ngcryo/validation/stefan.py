@@ -33,6 +33,7 @@ from scipy.special import erf
 
 from ..parameters import Material, solidification_validation
 from ..scene import Scene
+from ..pipeline import Callback, RunLoop
 from ..simulation import Simulation
 
 __all__ = ["L_R", "INITIAL_FROZEN", "neumann_lambda", "neumann_front", "stefan_scene",
@@ -110,11 +111,15 @@ def run_stefan(M: float = 1e-6, n: int = 400, dt: float = 0.1, taus=(0.25, 0.5, 
     sim = Simulation(scene)
     out = {"tau": [], "front": [], "neumann": [], "steps": 0}
     T_left = T_LEFT_RATIO * scene.material.thermal.T_m
-    for info in sim.steps():
-        if any(abs(info.time - t) <= 1e-9 * t for t in times):
-            out["tau"].append(info.time / t_R)
-            out["front"].append(front_position(sim) / L_R)
-            out["neumann"].append(float(neumann_front(info.time, scene.material, T_left)) / L_R)
+
+    def record(loop, info):
+        out["tau"].append(info.time / t_R)
+        out["front"].append(front_position(sim) / L_R)
+        out["neumann"].append(float(neumann_front(info.time, scene.material, T_left)) / L_R)
+
+    loop = RunLoop(sim, [Callback(record, at_output_only=True)], instants=times).run()
+    if loop.failure is not None:
+        raise loop.failure
     out["steps"] = sim.step_count
     out["newton_iterations"] = sum(sum(h.report.newton_iterations.values()) for h in sim.history)
     return out

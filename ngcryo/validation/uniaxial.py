@@ -24,6 +24,7 @@ from scipy.optimize import brentq
 
 from ..parameters import ElasticParameters, Material, representative_cases
 from ..scene import DisplacementBC, Pin, Scene
+from ..pipeline import Callback, RunLoop
 from ..simulation import Simulation
 
 __all__ = ["analytical_stretch", "analytical_P22", "uniaxial_scene", "run_uniaxial"]
@@ -73,7 +74,7 @@ def run_uniaxial(scene: Scene | None = None, lambda2_max: float = 1.5) -> dict:
     el = scene.material.elastic
     out = {k: [] for k in ("lambda2", "P22", "P22_exact", "P11_max", "lambda1", "lambda1_exact",
                            "newton")}
-    for info in sim.steps():
+    def record(loop, info):
         lam2 = 1.0 + info.time * (lambda2_max - 1.0)
         P = sim.quantity("P")
         u = sim.store.gf["u"]
@@ -90,4 +91,8 @@ def run_uniaxial(scene: Scene | None = None, lambda2_max: float = 1.5) -> dict:
         out["lambda1"].append(1.0 + (right - left) / side)
         out["lambda1_exact"].append(analytical_stretch(lam2, el))
         out["newton"].append(info.report.newton_iterations.get("mechanics", 0))
+
+    loop = RunLoop(sim, [Callback(record)]).run()
+    if loop.failure is not None:
+        raise loop.failure
     return out
