@@ -84,8 +84,10 @@ def _case1_scene(n, end_time, mode, dt=0.25, target=0.005):
     if mode == "single":
         return dataclasses.replace(scene, substep=None, time_step=TimeStepOptions())
     if mode == "fixed":
-        return dataclasses.replace(scene, time_step=TimeStepOptions())
-    return dataclasses.replace(scene, time_step=TimeStepOptions(target_change={"d": target}))
+        return dataclasses.replace(scene, time_step=TimeStepOptions(
+            substep_scheme="backward-euler"))
+    return dataclasses.replace(scene, time_step=TimeStepOptions(
+        target_change={"d": target}, substep_scheme="backward-euler"))
 
 
 def _case1_profile(scene):

@@ -142,7 +142,8 @@ def worker_case1(n: int, end_time: float, fixed_dt: float = 0.0) -> dict:
     t0 = time.perf_counter()
     if fixed_dt > 0:
         scene = dataclasses.replace(case1(n=n, dt=fixed_dt, end_time=end_time).scene,
-                                    time_step=TimeStepOptions())
+                                    time_step=TimeStepOptions(
+                                        substep_scheme="backward-euler"))
     else:
         scene = case1(n=n, end_time=end_time).scene
     sim = Simulation(scene)

@@ -6,13 +6,9 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``gf/<sym>``, ``gf_old/<sym>``   every unknown's current and last accepted vector
     ``H``, ``H_old``                 damage history (IntegrationRuleSpace vectors), if active
     ``block<k>/inputs/<sym>``        a lazy block's inputs at its last solve, if any
-    ``substep_carry/<sym>``          the state before the last (T, phi) substep, if
-                                     ``TimeStepOptions.substep_tolerance`` is set
-    ``substep_carry2/<sym>``         the state before that one (BDF2 substeps with a
-                                     tolerance: their error estimate)
-    ``step_carry/<sym>``             u and p at the start of the last step (the step
-                                     predictor's older level), if
-                                     ``TimeStepOptions.step_predictor``
+    ``<object>/<key>``               the arrays of the time-integration objects'
+                                     ``state_dict()`` (:data:`STATE_OBJECTS`), e.g.
+                                     ``substepper/carry/T``, ``step_predictor/carry/u``
     ``mesh/points``                  mesh vertex coordinates (fingerprint check)
     ``extra/<name>``                 arrays of the caller (recorders of ``ngcryo run``)
 ``checkpoint.json``, the metadata and the commit record (UTF-8 JSON as Python's ``json``
@@ -20,9 +16,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     solver counter as ``NaN``/``Infinity``):
     ``format`` = ``"ngcryo-checkpoint"``, ``version`` = :data:`FORMAT_VERSION`,
     ``arrays`` (the npz file name) and ``arrays_sha256``, ``t``, ``step_count``,
-    ``dt`` (last step), ``controller`` (the attributes :data:`CONTROLLER_ATTRIBUTES`:
-    ``dt_next``, ``easy_steps``, ``step_last`` (the step predictor's), and ``substep_next``,
-    ``substep_last``, ``substep_last2`` of multirate runs),
+    ``dt`` (last step), ``time_integration`` (per object of :data:`STATE_OBJECTS` the
+    entries of its ``state_dict()`` that are not arrays, e.g. the controller's ``dt_next``),
     ``blocks`` (name,
     ``reference_norms``, whether lazy inputs are stored), ``damage`` (``last_projection``),
     ``history`` (one entry per accepted step: the counters of ``StepInfo``/``StepReport``),
@@ -62,7 +57,6 @@ import numpy as np
 from .io import atomic_path
 
 __all__ = [
-    "CONTROLLER_ATTRIBUTES",
     "FORMAT",
     "FORMAT_VERSION",
     "METADATA",
@@ -78,16 +72,11 @@ __all__ = [
 ]
 
 FORMAT = "ngcryo-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 METADATA = "checkpoint.json"
-#: attributes of the Simulation's step controller saved and restored verbatim
-#: (those a Simulation does not have are skipped; ``substep_next`` belongs to multirate runs)
-CONTROLLER_ATTRIBUTES = ("dt_next", "easy_steps", "substep_next", "substep_last",
-                         "substep_last2", "step_last")
-#: the Simulation's carried levels (attribute -> npz prefix): of the substeps (see
-#: Simulation._substeps) and of the step predictor (Simulation._predict_step)
-CARRIES = {"_substep_carry": "substep_carry/", "_substep_carry2": "substep_carry2/",
-           "_step_carry": "step_carry/"}
+#: the Simulation's time-integration objects whose ``state_dict()`` a checkpoint stores
+#: (an attribute that is None, such as the substepper of a scene without substeps, is skipped)
+STATE_OBJECTS = ("controller", "substepper", "step_predictor")
 
 
 @dataclasses.dataclass
@@ -116,17 +105,6 @@ def _plain(value):
     if isinstance(value, (float, np.floating)):
         return float(value)
     return "callable" if callable(value) else type(value).__name__
-
-
-#: (fingerprint section, option, default) of options added after checkpoints existed
-LATER_OPTIONS = (("time_step", "substep_scheme", "backward-euler"),
-                 ("time_step", "sample_history", False),
-                 ("time_step", "samples_per_substep", 1),
-                 ("time_step", "predictor_order", 1),
-                 ("time_step", "first_step_fraction", 1.0),
-                 ("time_step", "step_predictor", True),
-                 ("staggered", "contraction_estimate", False),
-                 ("newton", "monotonicity", "residual"))  # also in each newton_by_field
 
 
 def fingerprint(sim) -> dict:
@@ -158,17 +136,9 @@ def fingerprint(sim) -> dict:
         "bounds_tol": float(s.bounds_tol), "lazy": _plain(s.lazy),
         "newton": _plain(s.newton), "staggered": _plain(s.staggered),
         "time_step": _plain(s.time_step),
-        "substep": _plain(getattr(s, "substep", None)),
+        "substep": _plain(s.substep),
+        "newton_by_field": _plain(dict(s.newton_by_field)),
     }
-    if getattr(s, "newton_by_field", None):  # only when set: older checkpoints stay readable
-        fp["newton_by_field"] = _plain(dict(s.newton_by_field))
-    for section, key, default in LATER_OPTIONS:  # at their defaults, left out: older
-        options = [fp[section]]  # checkpoints (without them) stay readable
-        if section == "newton":
-            options += list(fp.get("newton_by_field", {}).values())
-        for values in options:
-            if values.get(key) == default:
-                del values[key]
     if "damage" in sim.fields:
         fp["ndof"]["H"] = int(sim.fields["damage"].history.space.ndof)
     return fp
@@ -208,13 +178,6 @@ def _differences(saved, current, prefix="") -> list[str]:
 
 
 # -- state -----------------------------------------------------------------------------------
-def _vector_of(like, values):
-    """A new NGSolve vector shaped as ``like`` holding ``values``."""
-    vec = like.CreateVector()
-    vec.FV().NumPy()[:] = values
-    return vec
-
-
 def _history_entry(info) -> dict:
     """One accepted step: StepInfo's numbers and every attribute of its StepReport."""
     return {"step": int(info.step), "time": float(info.time), "dt": float(info.dt),
@@ -234,8 +197,12 @@ def _step_info(entry: dict):
 
 
 def state(sim) -> tuple[dict, dict]:
-    """(arrays, metadata) of the simulation's restartable state."""
-    if not getattr(sim, "_initialised", False):
+    """(arrays, metadata) of the simulation's restartable state.
+
+    ``arrays``: name -> numpy array: ``gf/<sym>`` and ``gf_old/<sym>`` of every unknown,
+    ``H`` and ``H_old`` with damage, the time-integration objects' arrays
+    (``<object>/<key>``) and ``mesh/points``; ``metadata``: JSON data (see the module)."""
+    if not sim.initialised:
         raise ValueError("checkpoint.save: the simulation is not initialised (call "
                          "sim.initialise() or step it first)")
     arrays = {}
@@ -258,17 +225,20 @@ def state(sim) -> tuple[dict, dict]:
         blocks.append({"name": block.name,
                        "reference_norms": None if ref is None else [float(v) for v in ref],
                        "inputs": None if inputs is None else sorted(inputs)})
-    for attribute, prefix in CARRIES.items():
-        for sym, vec in (getattr(sim, attribute, None) or {}).items():
-            arrays[prefix + sym] = vec.FV().NumPy().copy()
+    integration = {}
+    for name in STATE_OBJECTS:
+        obj = getattr(sim, name)
+        if obj is None:
+            continue
+        integration[name] = {}
+        for key, value in obj.state_dict().items():
+            if isinstance(value, np.ndarray):
+                arrays[f"{name}/{key}"] = value
+            else:
+                integration[name][key] = value.item() if isinstance(value, np.generic) else value
     arrays["mesh/points"] = _mesh_points(sim)
-    controller = {}
-    for name in CONTROLLER_ATTRIBUTES:
-        if hasattr(sim, name):
-            value = getattr(sim, name)
-            controller[name] = value.item() if isinstance(value, np.generic) else value
     meta = {"t": float(sim.t), "step_count": int(sim.step_count),
-            "dt": float(sim.dt.Get()), "controller": controller, "blocks": blocks,
+            "dt": float(sim.dt.Get()), "time_integration": integration, "blocks": blocks,
             "damage": meta_damage,
             "history": [_history_entry(info) for info in sim.history],
             "fingerprint": fingerprint(sim)}
@@ -421,11 +391,10 @@ def restore(sim, arrays: dict, meta: dict) -> None:
     sim.step_count = int(meta["step_count"])
     sim.time.Set(sim.t)
     sim.dt.Set(float(meta["dt"]))
-    for name, value in meta["controller"].items():
-        setattr(sim, name, value)
-    for attribute, prefix in CARRIES.items():
-        carry = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
-        setattr(sim, attribute, {sym: _vector_of(sim.store.gf_old[sym].vec, values)
-                                 for sym, values in carry.items()} or None)
+    for name, values in meta["time_integration"].items():
+        prefix = name + "/"
+        getattr(sim, name).load_state_dict(
+            {**values, **{k[len(prefix):]: v for k, v in arrays.items()
+                          if k.startswith(prefix)}})
     sim.history = [_step_info(e) for e in meta["history"]]
-    sim._initialised = True  # steps() must not re-initialise
+    sim.initialised = True  # steps() must not re-initialise

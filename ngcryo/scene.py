@@ -129,16 +129,16 @@ class TimeStepOptions:
             substeps (solver and time-step studies).
         substep_tolerance: symbol -> tolerance of the local time error of one (T, phi)
             substep, e.g. ``{"T": 0.005, "phi": 2e-4}`` (K and -): substeps may then grow
-            beyond ``scene.substep``, up to ``substep_max``, while backward Euler's
-            estimated local error stays below it (``Simulation._substeps``). Empty
-            (default): at most ``scene.substep``, lengths from the Newton counts alone.
+            beyond ``scene.substep``, up to ``substep_max``, while the scheme's estimated
+            local error stays below it (:class:`~ngcryo.time_integration.Substepper`).
+            Empty (default): at most ``scene.substep``, lengths from the Newton counts.
         substep_max: the largest substep with ``substep_tolerance`` [s]; default (None)
             the step ``scene.dt``.
-        substep_scheme: time discretization of the substepped first block:
-            ``"backward-euler"`` (default) or ``"bdf2"``, the variable-step two-step
-            backward differentiation formula (second order; its first substep, and the
-            first after a restart without history, is backward Euler). Needs
-            ``Scene.substep``. See ``Simulation._substeps``.
+        substep_scheme: time discretization of the substepped first block (with
+            ``Scene.substep``; without substeps every block takes backward-Euler steps):
+            ``"bdf2"`` (default), the variable-step two-step backward differentiation
+            formula (second order; its first substep is backward Euler), or
+            ``"backward-euler"``. See :class:`~ngcryo.time_integration.Substepper`.
         sample_history: with damage and multirate substeps, the history H = max psi_0 also
             takes psi_0 at the end of every (T, phi) substep inside a step, with the
             displacement interpolated linearly in time between the step's two mechanics
@@ -153,7 +153,7 @@ class TimeStepOptions:
             moved d there by +1.2 / +0.6 %, within the scatter that other step sequences
             give (docs/modelling-choices.md, "The (T, phi) substep cap of BDF2").
         predictor_order: extrapolation of a substep's initial guess (with ``predictor``):
-            1, linear from the last two levels (default); 2, quadratic from the last three
+            1, linear from the last two levels; 2 (default), quadratic from the last three
             where they are kept (BDF2 substeps with ``substep_tolerance``), else linear.
         first_step_fraction: the first step's length as a fraction of the scene's ``dt``, in
             (0, 1]; default 1. With ``target_change`` a step whose change overshoots is
@@ -185,10 +185,10 @@ class TimeStepOptions:
     adapt_substeps: bool = True
     substep_tolerance: dict[str, float] = field(default_factory=dict)
     substep_max: float | None = None
-    substep_scheme: str = "backward-euler"
+    substep_scheme: str = "bdf2"
     sample_history: bool = False
     samples_per_substep: int = 1
-    predictor_order: int = 1
+    predictor_order: int = 2
     first_step_fraction: float = 1.0
     step_predictor: bool = True
 
@@ -280,9 +280,9 @@ class Scene:
         substep: multirate time stepping. ``None`` (default): every block takes the step
             ``dt`` (the paper's scheme). A number ``h``: the first block -- which must not
             contain mechanics or damage, e.g. (thermal, freezing) -- is integrated over each
-            step ``dt`` by its own backward-Euler substeps of at most ``h`` (adapted to its
-            Newton counts, cut back on failure), reading the later blocks' fields from the
-            end of the previous step; the later blocks (quasi-static mechanics, damage) are
+            step ``dt`` by its own substeps (``time_step.substep_scheme``) of at most ``h``
+            (adapted to its Newton counts, cut back on failure), reading the later blocks'
+            fields from the end of the previous step; the later blocks (quasi-static mechanics, damage) are
             then solved once per step ``dt`` and staggered among themselves. Documented
             and measured in docs/modelling-choices.md.
         newton: Newton options of every block, unless ``newton_by_field`` names one of the
@@ -479,10 +479,6 @@ class Scene:
             if tolerance:
                 raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r} "
                                  "needs multirate substeps, but Scene.substep = None")
-            if self.time_step.substep_scheme != "backward-euler":
-                raise ValueError(f"Scene.time_step.substep_scheme = "
-                                 f"{self.time_step.substep_scheme!r} needs multirate "
-                                 "substeps, but Scene.substep = None")
             if self.time_step.sample_history:
                 raise ValueError("Scene.time_step.sample_history = True needs multirate "
                                  "substeps, but Scene.substep = None")

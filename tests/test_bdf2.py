@@ -42,19 +42,18 @@ def _final_T(scheme, substep, end_time=10.0):
 @pytest.mark.parametrize("h, h_prev", [(0.007, 0.004), (0.003, 0.009), (0.005, 0.005)])
 def test_bdf2_difference_is_exact_for_a_quadratic(h, h_prev):
     """T(t) = a + b t + c t^2 per node at t_n - h_prev and t_n: (T(t_n + h) - T_old) / dt,
-    with the old level and dt of ``_set_time_level``, equals T'(t_n + h) = b + 2 c (t_n + h)
-    to rounding."""
+    with the old level and dt of ``Substepper.set_time_level``, equals T'(t_n + h) =
+    b + 2 c (t_n + h) to rounding."""
     sim = Simulation(_scene("bdf2", 0.02, end_time=2.0))
     sim.initialise()
-    sim._substeps(0.0, 1e-3)  # allocates the substep vectors
     rng = np.random.default_rng(2)
     n = sim.store.gf["T"].vec.size
     a, b, c = rng.normal(size=(3, n))
     t_n = 0.3
     w = lambda t: a + b * t + c * t * t  # noqa: E731
-    sim._substep_before["T"].FV().NumPy()[:] = w(t_n - h_prev)
+    sim.substepper.set_levels({"T": w(t_n - h_prev)})
     sim.store.gf_old["T"].vec.FV().NumPy()[:] = w(t_n)
-    sim._set_time_level(["T"], h, h_prev)
+    sim.substepper.set_time_level(h, h_prev)
     old = GridFunction(sim.store.spaces["T"])
     old.Set(sim.store.state(old=True)["T"])  # P1 nodal interpolation of the combination
     derivative = (w(t_n + h) - old.vec.FV().NumPy()) / sim.dt.Get()
@@ -88,7 +87,7 @@ def test_bdf2_resume_repeats_the_uninterrupted_run(tmp_path):
     checkpoint.save(first, tmp_path / "ck")
     resumed = Simulation(_scene("bdf2", 0.1))
     checkpoint.load(resumed, tmp_path / "ck")
-    assert resumed.substep_last == first.substep_last is not None
+    assert resumed.substepper.last == first.substepper.last is not None
     resumed.run()
     assert [i.report.substeps for i in resumed.history] == [i.report.substeps
                                                             for i in ref.history]
@@ -96,7 +95,7 @@ def test_bdf2_resume_repeats_the_uninterrupted_run(tmp_path):
     # without the carried level the first substep after the resume is backward Euler
     resumed_without = Simulation(_scene("bdf2", 0.1))
     checkpoint.load(resumed_without, tmp_path / "ck")
-    resumed_without.substep_last = None
+    resumed_without.substepper.last = None
     resumed_without.run()
     assert np.max(np.abs(resumed_without.store.gf["T"].vec.FV().NumPy() - T_ref)) > 1e-8
 
@@ -107,5 +106,4 @@ def test_bad_substep_scheme_is_refused():
         TimeStepOptions(substep_scheme="bdf3")
     scene = dataclasses.replace(_scene("bdf2", 0.02), substep=None,
                                 groups=(("thermal", "freezing"),))
-    with pytest.raises(ValueError, match=r"substep_scheme = 'bdf2' needs multirate substeps"):
-        scene.validate()
+    scene.validate()  # (the default scheme: without substeps it does not apply)

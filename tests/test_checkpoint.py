@@ -45,7 +45,7 @@ def _scene(end_time=0.06, reuse=True, **overrides):
     scene.newton = dataclasses.replace(scene.newton, **tight)
     scene.newton_by_field = {k: dataclasses.replace(v, **tight)
                              for k, v in scene.newton_by_field.items()}
-    scene.time_step = TimeStepOptions()  # fixed steps of DT (no damage-increment control)
+    scene.time_step = TimeStepOptions(substep_scheme="backward-euler")  # fixed steps of DT
     return scene
 
 
@@ -76,7 +76,7 @@ def test_round_trip_continues_like_an_uninterrupted_run(tmp_path, reuse, tol):
     resumed = Simulation(_scene(reuse=reuse))
     checkpoint.load(resumed, tmp_path / "ck")
     assert (resumed.t, resumed.step_count) == (first.t, 3)
-    assert (resumed.dt_next, resumed.easy_steps) == (first.dt_next, first.easy_steps)
+    assert resumed.controller.state_dict() == first.controller.state_dict()
     assert [i.time for i in resumed.history] == [i.time for i in first.history]
     resumed.run()
     assert resumed.step_count == ref.step_count == 6
@@ -110,7 +110,7 @@ def test_checkpoint_of_another_scene_is_refused(saved, scene, match):
     sim = Simulation(scene())
     with pytest.raises(ValueError, match=match):
         checkpoint.load(sim, saved)
-    assert not sim._initialised and sim.t == 0.0
+    assert not sim.initialised and sim.t == 0.0
 
 
 def test_corrupt_or_missing_checkpoint_is_refused(saved, tmp_path):
@@ -224,8 +224,8 @@ def _state_arrays(out) -> dict:
 
 
 #: CLI runs (the cases' Newton rtol 1e-4): the quasi-static blocks keep their factorization
-#: across steps (Simulation._solve_step), so after a resume they refactorize where the
-#: uninterrupted run takes chord steps; both runs' fields are within the solver error of the
+#: across steps (NewtonOptions.reuse_factorization), so after a resume they refactorize where
+#: the uninterrupted run takes chord steps; both runs' fields are within the solver error of the
 #: exactly solved steps -- at most 9e-7 of max d on the same steps (benchmarks/RESULTS.md,
 #: "case1-solver", rtol 1e-4) -- so they agree to twice that
 CLI_TOL = 2e-6
@@ -267,7 +267,8 @@ def _compare_runs(a, b, tol=1e-7):
 def _instant_case(end_time):
     """Case I with output instants inside the short run (VTK files and profiles mid-run)."""
     case = make_case("case1", mesh_size=N, dt=DT, end_time=end_time)
-    case.scene.time_step = TimeStepOptions()  # fixed steps of DT: the step numbers below
+    # fixed steps of DT (the step numbers below), backward-Euler substeps
+    case.scene.time_step = TimeStepOptions(substep_scheme="backward-euler")
     # the paper's staggered test (on the change): the accepted passes are converged to
     # ~1e-8, so the comparison at 1e-7 sees restart errors, not the 2e-7 difference (measured)
     # that a kept vs fresh factorization leaves in a pass accepted by the contraction

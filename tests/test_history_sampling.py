@@ -54,16 +54,16 @@ def test_sampling_endpoints_and_inner_instants():
     steps = sim.steps()
     next(steps)
     next(steps)
-    sim._try_step(0.05)  # the third step, not accepted: gf_old, H_old are the second's
+    sim.try_step(0.05)  # the third step, not accepted: gf_old, H_old are the second's
     store, damage = sim.store, sim.fields["damage"]
     end = {s: store.gf[s].vec.FV().NumPy().copy() for s in ("T", "phi")}
-    start = {s: sim._step_start[s].FV().NumPy().copy() for s in ("T", "phi")}
+    start = {s: sim.substepper.step_start[s].FV().NumPy().copy() for s in ("T", "phi")}
     inner = sim.ctx.extras["history_samples"]
     assert [round(theta, 12) for theta, _ in inner] == [0.2, 0.4, 0.6, 0.8]
 
     def history(samples):
         damage.restore_history()
-        damage.update_history(damage._psi0, store, samples)
+        damage.update_history(damage.psi0, store, samples)
         return damage.history.vec.FV().NumPy().copy()
 
     plain = history(None)
@@ -87,7 +87,7 @@ def test_samples_inside_substeps():
     for _ in range(8):
         next(steps)
     assert sim.t == pytest.approx(0.4)
-    sim._try_step(0.05)
+    sim.try_step(0.05)
     store, damage = sim.store, sim.fields["damage"]
     samples = sim.ctx.extras["history_samples"]
     assert [round(t, 12) for t, _ in samples] == [round(0.05 * k, 12) for k in range(1, 20)]
@@ -98,7 +98,7 @@ def test_samples_inside_substeps():
 
     def history(subset):
         damage.restore_history()
-        damage.update_history(damage._psi0, store, subset)
+        damage.update_history(damage.psi0, store, subset)
         return damage.history.vec.FV().NumPy().copy()
 
     h1, h2, h4 = history(samples[3::4]), history(samples[1::2]), history(samples)
@@ -125,7 +125,7 @@ def test_sampling_restores_the_fields():
     store, damage = sim.store, sim.fields["damage"]
     before = {s: store.gf[s].vec.FV().NumPy().copy() for s in ("u", "T", "phi")}
     samples = [(0.5, {"T": before["T"] + 10.0, "phi": np.clip(before["phi"] - 0.3, 0, 1)})]
-    damage.update_history(damage._psi0, store, samples)
+    damage.update_history(damage.psi0, store, samples)
     for s, v in before.items():
         np.testing.assert_array_equal(store.gf[s].vec.FV().NumPy(), v)
 

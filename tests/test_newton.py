@@ -230,15 +230,13 @@ def test_substep_predictor_is_exact_for_polynomials_of_its_order(order):
         return {"T": 250.0 + 40.0 * t + (7.0 * t * t if degree == 2 else 0.0),
                 "phi": 0.2 + 3.0 * t + (5.0 * t * t if degree == 2 else 0.0)}
 
-    sim._substep_before = {s: store.gf_old[s].vec.CreateVector() for s in ("T", "phi")}
-    sim._substep_before2 = {s: store.gf_old[s].vec.CreateVector() for s in ("T", "phi")}
     for degree in (1, 2):
-        for name, t in levels.items():
-            for sym, value in trajectory(t, degree).items():
-                vec = {"now": store.gf_old[sym].vec, "before": sim._substep_before[sym],
-                       "before2": sim._substep_before2[sym]}[name]
-                vec.FV().NumPy()[:] = value
-        sim._predict(("T", "phi"), h, 0.02, 0.01 if order == 2 else None)
+        now, before, before2 = (trajectory(levels[k], degree)
+                                for k in ("now", "before", "before2"))
+        for sym, value in now.items():
+            store.gf_old[sym].vec.FV().NumPy()[:] = value
+        sim.substepper.set_levels(before, before2)
+        sim.substepper.predict(h, 0.02, 0.01 if order == 2 else None)
         exact = trajectory(t_new, degree)
         errors = {s: float(np.max(np.abs(store.gf[s].vec.FV().NumPy() - exact[s])))
                   for s in ("T", "phi")}

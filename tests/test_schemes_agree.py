@@ -31,7 +31,8 @@ def _pair(refine: int):
     scheme with backward-Euler steps of 0.01 s / 2^refine."""
     multirate = make_case("case1", 16, end_time=0.3, refine=refine).scene
     paper = dataclasses.replace(multirate, groups=PAPER_GROUPS, substep=None,
-                                dt=0.01 / 2**refine, time_step=TimeStepOptions())
+                                dt=0.01 / 2**refine,
+                                time_step=TimeStepOptions(substep_scheme="backward-euler"))
     return _max_d(multirate), _max_d(paper)
 
 

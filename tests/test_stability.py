@@ -149,7 +149,8 @@ def build_scene(row: Row, size: int | None = None, end_time: float | None = None
         dt = min(max(scene.dt, h), end) if row.damage_control else h
         scene = dataclasses.replace(scene, substep=h, dt=dt)
     if not row.damage_control:
-        scene = dataclasses.replace(scene, time_step=TimeStepOptions())
+        scene = dataclasses.replace(
+            scene, time_step=TimeStepOptions(substep_scheme="backward-euler"))
     if row.fixed:
         scene = dataclasses.replace(scene, pins=(), displacement=(
             DisplacementBC(ALL_SIDES, 0, 0.0), DisplacementBC(ALL_SIDES, 1, 0.0)))
@@ -357,7 +358,8 @@ def _p22_profile(n, K, formulation):
     case = make_case("case1", mesh_size=n, end_time=0.1, overrides={"K": K})
     scene = dataclasses.replace(case.scene, physics=("thermal", "freezing", "mechanics"),
                                 groups=(("thermal", "freezing"), ("mechanics",)),
-                                time_step=TimeStepOptions(), mechanics_formulation=formulation)
+                                time_step=TimeStepOptions(substep_scheme="backward-euler"),
+                                mechanics_formulation=formulation)
     sim = Simulation(scene)
     sim.run()
     (x0, y0), (x1, _) = case.line

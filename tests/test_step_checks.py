@@ -43,7 +43,7 @@ def test_inverted_half_is_counted():
     sim.initialise()
     sim.store.gf["u"].Interpolate((IfPos(x - L / 2, -2.0 * (x - L / 2), 0.0), 0.0))
     with pytest.raises(BoundsError) as err:
-        sim._check_bounds()
+        sim.check_bounds()
     assert err.value.field == "u" and isinstance(err.value, ConvergenceError)
     m = re.search(r"det\(I \+ grad u\) <= 0 at (\d+) of (\d+) integration points "
                   r"\(min ([-+0-9.e]+)\)", str(err.value))
@@ -53,7 +53,7 @@ def test_inverted_half_is_counted():
     assert 2 * bad == total and float(m.group(3)) == pytest.approx(-1.0, rel=1e-12)
     assert "(mechanics)" in str(err.value)
     sim.store.gf["u"].Interpolate((0.1 * x, 0.0))  # det F = 1.1 > 0: accepted
-    sim._check_bounds()
+    sim.check_bounds()
 
 
 def test_non_finite_history_is_refused():
@@ -61,14 +61,14 @@ def test_non_finite_history_is_refused():
     would otherwise skip it silently (its growth NaN > 0 is False)."""
     sim = _mechanics_sim(("mechanics", "damage"))
     sim.initialise()
-    sim._check_bounds()
+    sim.check_bounds()
     h = sim.fields["damage"].history.vec.FV().NumPy()
     h[[3, 7]] = [np.nan, np.inf]
     with pytest.raises(BoundsError) as err:
-        sim._check_bounds()
+        sim.check_bounds()
     assert err.value.field == "H"
     assert f"H has 2 non-finite values of {h.size}" in str(err.value)
-    sim._check_bounds(["u"])  # (T, phi)-style partial checks leave H to the full step
+    sim.check_bounds(["u"])  # (T, phi)-style partial checks leave H to the full step
 
 
 def test_compression_through_zero_volume_stops_before_inverting():
@@ -100,7 +100,8 @@ def _case1_large_substeps():
     """Case I at 8 x 8 to 1 s with dt = substep = 0.2 s (10 x the default substep) and no
     damage-increment control: the (T, phi) Newton fails on some 0.2 s substeps."""
     case = make_case("case1", mesh_size=8, end_time=1.0)
-    return dataclasses.replace(case.scene, substep=0.2, dt=0.2, time_step=TimeStepOptions())
+    return dataclasses.replace(case.scene, substep=0.2, dt=0.2,
+                               time_step=TimeStepOptions(substep_scheme="backward-euler"))
 
 
 def test_failed_substeps_are_counted():
@@ -109,7 +110,7 @@ def test_failed_substeps_are_counted():
     (the only places a substep fails); the run completes."""
     sim = nc.Simulation(_case1_large_substeps())
     failures = {"n": 0}
-    solve, check = sim.blocks[0].solve, sim._check_bounds
+    solve, check = sim.blocks[0].solve, sim.check_bounds
 
     def counting_solve(*args, **kwargs):
         try:
@@ -126,7 +127,7 @@ def test_failed_substeps_are_counted():
                 failures["n"] += 1
             raise
 
-    sim.blocks[0].solve, sim._check_bounds = counting_solve, counting_check
+    sim.blocks[0].solve, sim.check_bounds = counting_solve, counting_check
     sim.run()
     data = summary(sim)
     assert math.isclose(sim.t, 1.0, rel_tol=1e-12)

@@ -38,7 +38,7 @@ def _spy(sim):
     predict, guesses = block.predictor, []
 
     def spy():
-        ready = sim._step_carry is not None
+        ready = sim.step_predictor.carry is not None
         predict()
         if ready:
             guesses.append((sim.time.Get(), sim.store.gf["u"].vec.FV().NumPy().copy()))
@@ -76,9 +76,9 @@ def test_predictor_level_survives_a_checkpoint(tmp_path):
     checkpoint.save(first, tmp_path / "ck")
     resumed = nc.Simulation(_scene())
     checkpoint.load(resumed, tmp_path / "ck")
-    assert resumed.step_last == first.step_last == first.history[-1].dt
-    np.testing.assert_array_equal(resumed._step_carry["u"].FV().NumPy(),
-                                  first._step_carry["u"].FV().NumPy())
+    saved, loaded = first.step_predictor.state_dict(), resumed.step_predictor.state_dict()
+    assert loaded["last"] == saved["last"] == first.history[-1].dt
+    np.testing.assert_array_equal(loaded["carry/u"], saved["carry/u"])
     resumed_guesses = _spy(resumed)
     next(resumed.steps())
     next(first.steps())

@@ -2,7 +2,7 @@
 
 Independent truths:
 
-* the estimate of :meth:`Simulation._substep_error` is exact for a trajectory quadratic in
+* the estimate of :meth:`Substepper.error` is exact for a trajectory quadratic in
   time: backward Euler's local error on ``w' = b + 2 c t`` is ``c h^2`` for any substep
   ``h`` and previous substep ``h_prev``; BDF2's (Milne's device on three earlier levels) is
   exact for a cubic: the local error of variable-step BDF2 on ``w' = b + 2 c t + 3 e t^2``
@@ -63,22 +63,21 @@ def test_estimate_is_the_local_error_of_backward_euler_on_a_quadratic():
     h_prev."""
     sim = Simulation(_scene({"T": 0.5}, end_time=DT))
     sim.initialise()
-    sim._substeps(0.0, 1e-3)  # allocates the substep vectors
     rng = np.random.default_rng(1)
     t_n, h_prev, h = 0.3, 0.004, 0.007
     n = sim.store.gf["T"].vec.size
     a, b, c = rng.normal(size=(3, n))
     w = lambda t: a + b * t + c * t * t  # noqa: E731
-    sim._substep_before["T"].FV().NumPy()[:] = w(t_n - h_prev)
+    sim.substepper.set_levels({"T": w(t_n - h_prev)})
     sim.store.gf_old["T"].vec.FV().NumPy()[:] = w(t_n)
     sim.store.gf["T"].vec.FV().NumPy()[:] = w(t_n + h) + c * h * h
     expected = float(np.max(np.abs(c))) * h * h / 0.5
-    assert sim._substep_error(["T"], h, h_prev) == (pytest.approx(expected, rel=1e-9), 1)
+    assert sim.substepper.error(h, h_prev) == (pytest.approx(expected, rel=1e-9), 1)
 
 
 def _bdf2_step(w0, w1, f, h_prev, h):
     """One variable-step BDF2 step of w' = f(t) from w(t1 - h_prev) = w0, w(t1) = w1 to
-    t1 + h (the coefficients of Simulation._set_time_level)."""
+    t1 + h (the coefficients of ``Substepper.set_time_level``)."""
     omega = h / h_prev
     a0 = (1.0 + 2.0 * omega) / (1.0 + omega)
     old = (1.0 + omega) / a0 * w1 - omega ** 2 / ((1.0 + omega) * a0) * w0
@@ -92,14 +91,12 @@ def test_estimate_is_the_local_error_of_bdf2_on_a_cubic():
     tolerance for unequal h_prev2, h_prev, h (the quadratic part is integrated exactly)."""
     sim = Simulation(_scene({"T": 0.5}, end_time=DT, scheme="bdf2"))
     sim.initialise()
-    sim._substeps(0.0, 1e-3)  # allocates the substep vectors
     rng = np.random.default_rng(2)
     t_n, h_prev2, h_prev, h = 0.3, 0.005, 0.004, 0.007
     n = sim.store.gf["T"].vec.size
     a, b, c, e = rng.normal(size=(4, n))
     w = lambda t: a + b * t + c * t * t + e * t ** 3  # noqa: E731
-    sim._substep_before2["T"].FV().NumPy()[:] = w(t_n - h_prev - h_prev2)
-    sim._substep_before["T"].FV().NumPy()[:] = w(t_n - h_prev)
+    sim.substepper.set_levels({"T": w(t_n - h_prev)}, {"T": w(t_n - h_prev - h_prev2)})
     sim.store.gf_old["T"].vec.FV().NumPy()[:] = w(t_n)
     t1 = t_n + h
     new = _bdf2_step(w(t_n - h_prev), w(t_n), b + 2 * c * t1 + 3 * e * t1 * t1, h_prev, h)
@@ -107,7 +104,7 @@ def test_estimate_is_the_local_error_of_bdf2_on_a_cubic():
     np.testing.assert_allclose(new - w(t1), local, rtol=1e-6, atol=1e-14)  # the scheme's
     sim.store.gf["T"].vec.FV().NumPy()[:] = new
     expected = float(np.max(np.abs(local))) / 0.5
-    assert sim._substep_error(["T"], h, h_prev, h_prev2) == (
+    assert sim.substepper.error(h, h_prev, h_prev2) == (
         pytest.approx(expected, rel=1e-6), 2)
 
 
@@ -163,13 +160,14 @@ def test_resume_takes_the_uninterrupted_substeps(tmp_path, scheme):
     checkpoint.save(first, tmp_path / "ck")
     resumed = Simulation(_scene(tol, scheme=scheme))
     checkpoint.load(resumed, tmp_path / "ck")
-    assert resumed.substep_last == first.substep_last is not None
-    assert resumed.substep_last2 == first.substep_last2
-    assert (first.substep_last2 is not None) == (scheme == "bdf2")
-    for carry in ("_substep_carry",) + (("_substep_carry2",) if scheme == "bdf2" else ()):
-        for sym, vec in getattr(first, carry).items():
-            np.testing.assert_array_equal(getattr(resumed, carry)[sym].FV().NumPy(),
-                                          vec.FV().NumPy())
+    saved, loaded = first.substepper.state_dict(), resumed.substepper.state_dict()
+    assert loaded["last"] == saved["last"] is not None
+    assert loaded["last2"] == saved["last2"]
+    assert (saved["last2"] is not None) == (scheme == "bdf2")
+    assert sorted(loaded) == sorted(saved)
+    assert ("carry2/T" in saved) == (scheme == "bdf2")
+    for key, value in saved.items():
+        np.testing.assert_array_equal(loaded[key], value)
     resumed.run()
     counts = [(i.report.substeps, i.report.substep_retries) for i in resumed.history]
     assert counts == [(i.report.substeps, i.report.substep_retries) for i in ref.history]
@@ -183,14 +181,15 @@ def test_target_change_of_a_substepped_field_counts_the_whole_step():
     within the 12^2 mesh's and backward Euler's few per cent), 100x the last substep's."""
     target = 1e3  # measures only (the step is never redone for it)
     scene = dataclasses.replace(_scene(end_time=DT),
-                                time_step=TimeStepOptions(target_change={"T": target}))
+                                time_step=TimeStepOptions(target_change={"T": target},
+                                                          substep_scheme="backward-euler"))
     sim = Simulation(scene)
     sim.initialise()
     start = sim.store.gf["T"].vec.FV().NumPy().copy()
     info = next(sim.steps())
     assert info.report.substeps == round(DT / BASE)
     end = sim.store.gf["T"].vec.FV().NumPy()
-    measured = sim._change_ratio() * target
+    measured = sim.controller.change_ratio(sim.store, sim.substepper.step_start) * target
     mat = scene.material
     rate = 2 * math.pi ** 2 * mat.thermal.K_R / (mat.thermal.C_v * SIDE ** 2)
     assert measured == pytest.approx(float(np.max(np.abs(end - start))), rel=1e-12)

@@ -93,8 +93,9 @@ class Field:
 
     name: str = ""
     symbols: tuple[str, ...] = ()
-    #: whether the tangent of this field's own block is symmetric (choice of direct solver)
-    symmetric: bool = True
+    #: symbol -> (lower, upper) of a bounded unknown: predictors clip to it, and a step that
+    #: leaves it by more than ``Scene.bounds_tol`` fails
+    bounds: dict[str, tuple[float, float]] = {}
 
     def spaces(self, mesh) -> dict[str, FESpace]:
         """One finite-element space per symbol, with this field's Dirichlet regions."""
@@ -139,6 +140,12 @@ class Field:
 
     def after_solve(self, store, ctx: Context) -> None:
         """Hook run after the block containing this field was solved."""
+
+    def accept_step(self) -> None:
+        """Hook run when a time step is accepted (internal state of the field)."""
+
+    def restore_step(self) -> None:
+        """Hook run when a time step is undone (internal state of the field)."""
 
     def scale(self, symbol: str, ctx: Context) -> float:
         """Typical magnitude of ``symbol``; Newton's increment test is relative to it."""

@@ -32,6 +32,7 @@ class DamageField(Field):
 
     name = "damage"
     symbols = ("d",)
+    bounds = {"d": (0.0, 1.0)}
 
     def __init__(self, order: int = 1, history_order: int = 2):
         self.order = order
@@ -39,7 +40,7 @@ class DamageField(Field):
         self.history = None  # GridFunction on the IntegrationRuleSpace
         self.history_old = None
         self.last_projection = 0.0
-        self._psi0 = None
+        self.psi0 = None
 
     def spaces(self, mesh):
         self._irs = IntegrationRuleSpace(mesh, order=self.history_order)
@@ -63,10 +64,10 @@ class DamageField(Field):
         point and history sample is a large part of the damage block's cost)."""
         if "mechanics" not in ctx.active:
             return False
-        if self._psi0 is None:
-            self._psi0 = compiled(ctx.extras["fields"]["mechanics"].undegraded_energy(
+        if self.psi0 is None:
+            self.psi0 = compiled(ctx.extras["fields"]["mechanics"].undegraded_energy(
                 store.state(), ctx), ctx.extras.get("compile", "fast"))
-        return self.update_history(self._psi0, store,
+        return self.update_history(self.psi0, store,
                                    ctx.extras.get("history_samples")) > 0.0
 
     def after_solve(self, store, ctx: Context) -> None:
@@ -102,6 +103,12 @@ class DamageField(Field):
         growth = float(np.max(new - self.history.vec.FV().NumPy())) if new.size else 0.0
         self.history.vec.FV().NumPy()[:] = new
         return growth
+
+    def accept_step(self) -> None:
+        self.accept_history()
+
+    def restore_step(self) -> None:
+        self.restore_history()
 
     def accept_history(self) -> None:
         """Make the converged H of this step the history of the next (end of a time step)."""

@@ -37,6 +37,7 @@ class FreezingField(Field):
 
     name = "freezing"
     symbols = ("phi",)
+    bounds = {"phi": (0.0, 1.0)}
 
     def __init__(self, order: int = 1, lumped: bool = True):
         self.order = order

@@ -42,7 +42,6 @@ class ThermalField(Field):
 
     name = "thermal"
     symbols = ("T",)
-    symmetric = False
 
     def __init__(self, order: int = 1, dirichlet: str = "", thermoelastic: bool = False,
                  lumped: bool = True):
