@@ -16,11 +16,14 @@
     python -m benchmarks.time_convergence fixed|adaptive N END ...   (one Case I run, JSON)
     python -m benchmarks.merge_point [--substep H] [--dt DT] ...   (one Case II run, JSON)
     python -m benchmarks.scheme_cost REPEATS N END   (backward Euler vs BDF2 + sampling, medians)
+    python -m benchmarks.mkl_gain [--repeats 3]   (the main job with and without MKL's pardiso)
+    python -m benchmarks report [--check]   (RESULTS.md's tables from results/*.json)
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in
-the output folder and appends a table with machine, versions and command to
-``benchmarks/RESULTS.md``. Run on an otherwise idle machine.
+the output folder and the record ``benchmarks/results/<name>.json`` (rows, machine,
+versions, command), from which ``python -m benchmarks report`` renders the table of
+``benchmarks/RESULTS.md`` (benchmarks/report.py). Run on an otherwise idle machine.
 
 ``case1-scaling`` and ``case4-memory`` (``benchmarks/scaling.py``) measure cost against
 problem size instead of error: Case I wall time per block against the number of unknowns
@@ -216,50 +219,48 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def _plot(path: Path, rows, name, what) -> None:
-    import matplotlib
+    from ngcryo.io import figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig, ax = figure((5, 3.6))
     ax.loglog([r["wall_median_s"] for r in rows], [r["error"] for r in rows], "o-")
     for r in rows:
         ax.annotate(r["config"], (r["wall_median_s"], r["error"]), fontsize=7)
     ax.set_xlabel("wall time, median [s]")
     ax.set_ylabel("relative error")
     ax.set_title(name, fontsize=9)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _append_results(name, rows, what, quick, repeats) -> None:
+    """Store the run as ``results/<name>.json`` and render it into RESULTS.md
+    (``python -m benchmarks report``)."""
+    import json
+
     import ngsolve
+
+    from . import report
 
     cmd = "python -m benchmarks run " + name + (" --quick" if quick else "") + \
         f" --repeats {repeats}"
-    lines = [f"\n## {name} ({date.today().isoformat()})\n",
-             f"{what}.\n",
-             f"Command: `{cmd}`; machine: {platform.machine()}, {os.cpu_count()} cores, "
-             f"Python {platform.python_version()}, NGSolve {ngsolve.__version__}; "
-             f"medians of {repeats} runs.\n"]
-    standard = ("config", "wall_median_s", "wall_min_s", "wall_max_s", "error", "steps")
-    extra = [k for k in rows[0] if k not in standard]
-    lines += ["| config | wall median [s] | min | max | error | steps | " +
-              "".join(f"{k} | " for k in extra),
-              "| --- " * (6 + len(extra)) + "|"]
-    for r in rows:
-        cells = "".join(f"{r[k]:.4g} | " if isinstance(r[k], float) else f"{r[k]} | "
-                        for k in extra)
-        lines.append(f"| {r['config']} | {r['wall_median_s']:.2f} | {r['wall_min_s']:.2f} | "
-                     f"{r['wall_max_s']:.2f} | {r['error']:.3e} | {r.get('steps', '')} | "
-                     + cells)
-    with open(HERE / "RESULTS.md", "a") as fh:
-        fh.write("\n".join(lines) + "\n")
+    rec = {"kind": "work-precision", "name": name, "description": what, "command": cmd,
+           "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
+                      f"{platform.python_version()}, NGSolve {ngsolve.__version__}",
+           "repeats": repeats, "date": date.today().isoformat(), "rows": rows}
+    (HERE / "results" / f"{name}.json").write_text(json.dumps(rec, indent=2) + "\n")
+    report.main([])
 
 
 def main(argv=None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["report"]:
+        from . import report
+
+        return report.main(argv[1:])
     p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("report", help="render RESULTS.md's tables from results/*.json "
+                   "(python -m benchmarks report --help)")
     r = sub.add_parser("run")
     r.add_argument("name", choices=sorted(BENCHMARKS) + sorted(SCALING))
     r.add_argument("--quick", action="store_true")
@@ -310,7 +311,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if args.name in SCALING:
-        cmd = "python -m benchmarks " + " ".join(argv if argv is not None else sys.argv[1:])
+        cmd = "python -m benchmarks " + " ".join(argv)
         return SCALING[args.name](args, Path(args.out), cmd)
     run(args.name, args.quick, args.repeats, Path(args.out))
     return 0

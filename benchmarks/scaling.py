@@ -374,12 +374,12 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def _plot_scaling(path: Path, rows, fits, end_time, fixed_dt=0.0) -> None:
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig = Figure(figsize=(11, 4.2))  # pyplot-free (ngcryo.io.plots)
+    FigureCanvasAgg(fig)
+    ax, bx = fig.subplots(1, 2)
     x = [r["dofs_total"] for r in rows]
     series = [("total wall", [r["wall_median_s"] for r in rows], "wall vs total dofs"),
               ("(T, phi) block", [r["tp_solve_s"] for r in rows], None),
@@ -420,7 +420,6 @@ def _plot_scaling(path: Path, rows, fits, end_time, fixed_dt=0.0) -> None:
                  + " threaded)", fontsize=9)
     bx.legend(fontsize=7)
     fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
 
 
 def replot(out: Path, end_time: float, stem: str = "case1-scaling") -> dict:

@@ -1,0 +1,130 @@
+"""benchmarks/RESULTS.md's tables, rendered from the JSON records in benchmarks/results/.
+
+    python -m benchmarks report [--results benchmarks/results] [--page benchmarks/RESULTS.md]
+                                [--check]
+
+Every ``results/*.json`` with a ``kind`` this module renders (:data:`RENDERERS`) is one
+table: the part of the page between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``
+is replaced by its rendering (NAME is the file's stem); a record without markers on the
+page gets a new section ``## NAME`` at the end. The prose around the markers (notes,
+headings) is kept. ``--check`` changes nothing and exits 1 when the page differs from the
+rendering (the test suite runs it).
+
+Kinds:
+
+* ``work-precision`` (``python -m benchmarks run NAME``): configurations with the median,
+  min and max wall time of ``repeats`` runs, an error and further columns;
+* ``mkl-gain`` (``python -m benchmarks.mkl_gain``): the main job with and without MKL's
+  pardiso, interleaved in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+STANDARD = ("config", "wall_median_s", "wall_min_s", "wall_max_s", "error", "steps")
+
+
+def _cell(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else f"{v}"
+
+
+def render_work_precision(rec: dict) -> str:
+    """The description, command line and table of a ``python -m benchmarks run`` record."""
+    rows = rec["rows"]
+    extra = [k for k in rows[0] if k not in STANDARD]
+    lines = [f"{rec['description']}.", "",
+             f"Command: `{rec['command']}`; machine: {rec['machine']}; medians of "
+             f"{rec['repeats']} runs.", "",
+             "| config | wall median [s] | min | max | error | steps | "
+             + "".join(f"{k} | " for k in extra),
+             "| --- " * (6 + len(extra)) + "|"]
+    for r in rows:
+        lines.append(f"| {r['config']} | {r['wall_median_s']:.2f} | {r['wall_min_s']:.2f} | "
+                     f"{r['wall_max_s']:.2f} | {r['error']:.3e} | {r.get('steps', '')} | "
+                     + "".join(f"{_cell(r[k])} | " for k in extra))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def render_mkl_gain(rec: dict) -> str:
+    """The main job's wall with and without pardiso, and their ratio."""
+    p, u = rec["pardiso"], rec["without-mkl"]
+    walls = lambda r: ", ".join(f"{w:.1f}" for w in r["walls"])  # noqa: E731
+    lines = [f"`ngcryo run case1` at its defaults (all outputs written), run alternately with "
+             f"pardiso and with the solvers ngcryo uses without MKL (umfpack for the (T, phi) "
+             f"block, sparsecholesky for the symmetric blocks), {rec['repeats']} times each in "
+             "one process.", "",
+             f"Command: `{rec['command']}`; machine: {rec['machine']}, NGSolve "
+             f"{rec['ngsolve']}; {rec['date']}.", "",
+             "| solvers | wall median [s] | walls [s] | steps wall median [s] | steps | "
+             "substeps | max d |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for label, r in (("pardiso (MKL)", p), ("umfpack / sparsecholesky (no MKL)", u)):
+        lines.append(f"| {label} | {r['wall_median']:.1f} | {walls(r)} | "
+                     f"{r['step_wall_median']:.1f} | {r['steps']} | {r['substeps']} | "
+                     f"{r['d_max']:.10g} |")
+    lines += ["", f"Without MKL the run takes {rec['ratio_wall']:.2f}x the wall time of the "
+              f"run with pardiso ({rec['ratio_step_wall']:.2f}x for the steps alone)."]
+    return "\n".join(lines)
+
+
+RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain}
+
+
+def records(results: Path) -> dict:
+    """name -> record of every renderable JSON file in ``results``, sorted by name."""
+    out = {}
+    for path in sorted(Path(results).glob("*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and rec.get("kind") in RENDERERS:
+            out[path.stem] = rec
+    return out
+
+
+def render_page(text: str, recs: dict) -> str:
+    """``text`` with every record's table between its markers (a new section for a record
+    without markers)."""
+    for name, rec in recs.items():
+        body = RENDERERS[rec["kind"]](rec).strip()
+        pattern = re.compile(rf"(<!-- results:{re.escape(name)} -->\n)(?:.*?\n)?"
+                             rf"(<!-- /results:{re.escape(name)} -->)", re.S)
+        if pattern.search(text):
+            text = pattern.sub(lambda m: m.group(1) + body + "\n" + m.group(2), text)
+        else:
+            text = (text.rstrip("\n") + f"\n\n## {name}\n\n<!-- results:{name} -->\n{body}\n"
+                    f"<!-- /results:{name} -->\n")
+    return text
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks report",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--results", default=str(HERE / "results"))
+    p.add_argument("--page", default=str(HERE / "RESULTS.md"))
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 if the page is not what the records render (nothing written)")
+    args = p.parse_args(argv)
+    page = Path(args.page)
+    text = page.read_text()
+    new = render_page(text, records(Path(args.results)))
+    if args.check:
+        if new != text:
+            print(f"{page}: out of date; run python -m benchmarks report", file=sys.stderr)
+            return 1
+        return 0
+    if new != text:
+        page.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
