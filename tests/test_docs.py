@@ -16,3 +16,11 @@ def test_mkdocs_build_strict(tmp_path):
                          timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
     assert (tmp_path / "site" / "api" / "index.html").exists()
+
+
+def test_results_page_is_rendered_from_the_records():
+    """benchmarks/RESULTS.md's tables are what `python -m benchmarks report` renders from
+    the JSON records in benchmarks/results/ (no table typed or edited by hand)."""
+    out = subprocess.run([sys.executable, "-m", "benchmarks", "report", "--check"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
