@@ -22,7 +22,7 @@ Choices the paper leaves open (also in docs/modelling-choices.md):
 from __future__ import annotations
 
 import dataclasses
-
+import inspect
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -37,13 +37,12 @@ from .simulation import CHANGE_CONTROL_FLOOR
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
 
-__all__ = ["Case", "PiecewiseLinear", "initial_phi", "case1", "case2", "case3", "case4",
-           "with_time_resolution", "CASES", "T_COLD", "L_R"]
+__all__ = ["CASES", "CASE_MATERIAL", "DEFAULTS", "L_R", "REGISTRY", "T_COLD", "Case", "CaseDefaults", "CaseSpec",
+           "PiecewiseLinear", "case1", "case2", "case3", "case4", "initial_phi",
+           "register_case", "with_time_resolution"]
 
 L_R = 10e-3  #: reference length of the representative cases [m]
 T_COLD = 193.0  #: boundary temperature of Cases I, II, IV [K] (-80 C)
-#: staggered grouping of the cases: (T, phi) together, then mechanics, then damage
-CASE_GROUPS = (("thermal", "freezing"), ("mechanics",), ("damage",))
 
 
 @dataclass(frozen=True)
@@ -98,103 +97,130 @@ def initial_phi(distance, L: float = L_R):
     return 0.5 * (1.0 + _tanh((80.0 / L) * (distance - 0.02 * L)))
 
 
-#: largest substep of the (T, phi) block [s], set by the front's time error: BDF2 at 0.04 s
-#: is closer to its converged front than backward Euler is at
-#: 0.02 s, in T, phi, d and P22 alike, with 40 % fewer substeps (Case I 24^2 to tau = 0.1:
-#: d 0.25 % against 0.79 %, T 0.012 K against 0.020 K; benchmarks/RESULTS.md
-#: "case1-substep-front"). Backward Euler's Newton fails above ~0.02 s (non-convex
-#: incremental potential, kinetic time ~ 1e-2 s); a BDF2 substep h is a backward-Euler
-#: solve of effective length 2 h / 3.
-THERMAL_SUBSTEP = 0.04
-#: local-error tolerance of a (T, phi) substep beyond THERMAL_SUBSTEP (K, -), calibrated
-#: with backward Euler and 0.02 s substeps (the estimate is now BDF2's own, of the same
-#: local error): while a front runs, the estimate at 0.02 s is above it (Case I 100^2, 2-20 s: T 0.01-0.13 K, phi
-#: 8e-4-4e-3), so the substeps are those of THERMAL_SUBSTEP; once the sample is frozen
-#: through (T 3e-5 K, phi 6e-10 at 0.02 s) they grow to ~0.12 s (Case I 24^2, whole run:
-#: substeps 1,882 -> 1,288, max d equal to 1e-4 relative, T at the end 0.002 -> 0.084 K from the
-#: 0.0025 s reference; benchmarks/RESULTS.md "case1-substep-full")
-SUBSTEP_TOLERANCE = {"T": 0.005, "phi": 2e-4}
-#: wanted largest nodal damage increment per step (step control of the quasi-static blocks)
-DAMAGE_INCREMENT = 0.005
-#: time discretization of the (T, phi) substeps, and psi_0 sampled at their ends for the
-#: damage history: at 100^2 (Case I to t = 3 s) max d is then 0.1831 in 117 steps, within
-#: 1.0 % of the time-converged 0.185, against 0.1669 (-9.8 %) in 106 steps with backward
-#: Euler sampled at the step ends only (docs/modelling-choices.md, "Time-step error of max
-#: d at fine meshes")
-SUBSTEP_SCHEME = "bdf2"
-SAMPLE_HISTORY = True
-#: the first mechanics/damage step as a fraction of dt: the step control's floor for a step
-#: that overshoots its damage increment (Simulation.steps), where the first step of every
-#: case ended after 6 redone attempts (default sizes, Case III and Case II at the paper's
-#: resolution: 77 and 168 s of the first step)
-FIRST_STEP_FRACTION = CHANGE_CONTROL_FLOOR
-#: initial guess of a (T, phi) substep: quadratic extrapolation of the three levels BDF2's
-#: error control keeps (Case I 24^2 to 6 s: (T, phi) Newton iterations 773 -> 711, the same
-#: substeps)
-PREDICTOR_ORDER = 2
-#: Newton tolerance of the cases: on the same steps, d and T differ from rtol = 1e-9 runs by
-#: 5e-7 (relative) and 8e-6 K (Case I, 24^2, 1 s; benchmarks/RESULTS.md "case1-solver"),
-#: four orders below the time-step error, for 40 % fewer (T, phi) and 26 % fewer
-#: mechanics iterations than rtol = 1e-6 (with the substep predictor)
-CASE_NEWTON = NewtonOptions(rtol=1e-4, xtol=1e-4)
-#: mechanics: a monotone line search (no full step that raises the residual) and more
-#: iterations -- a confined, damaged zone under compression (Case IV) makes the
-#: non-monotone step of the (T, phi) block cycle, and converges monotonically in ~30
-#: iterations (docs/modelling-choices.md, "Case IV") -- except the first full step of a
-#: time step, which may raise the residual 10x: the eigenstrain increment first shows in
-#: the pressure equation, and the step that balances it leaves a larger (but Newton-
-#: convergent) force residual; refusing it halved that step and cost 2.2x the mechanics
-#: iterations (Case I 200^2, 6 steps from t = 19.1 s: 56 -> 26, same max d to 1e-12).
-#: Fresh steps are judged by Deuflhard's natural monotonicity test instead (affine
-#: covariant, ``monotonicity="correction"``): the residual test cut Case IV's fresh steps
-#: to 1/8 for ~10 iterations per step although the full step converges (Case IV L_R/40,
-#: 60 steps: mechanics iterations 1,102 -> 344, factorizations 501 -> 122, max d equal to
-#: 4e-9; Case I 24^2, 80 steps: every iterate the same; docs/modelling-choices.md,
-#: "Nonlinear solvers")
-CASE_MECHANICS_NEWTON = dataclasses.replace(CASE_NEWTON, max_growth=1.0, max_its=50,
-                                            first_step_growth=10.0,
-                                            monotonicity="correction")
-#: staggered loop of the cases: the paper's rel_tol 1e-4 on the change of (u, p, d), or on
-#: the estimated distance to the fixed point (``contraction_estimate``): the passes contract
-#: ~100x each (changes ~1e-1, 1e-3, 2e-6 at 200^2), so the third pass only confirmed the
-#: second (Case I 24^2 to 6 s: passes 472 -> 360, mechanics iterations 1,320 -> 1,128, wall
-#: -7 %, max d -0.4 % from a one-step-shorter step sequence; docs/modelling-choices.md,
-#: "Staggered loop of the cases"); a step where a crack runs unstably (Case IV) is accepted after 50
-#: passes and counted in summary.json as ``unconverged_steps`` (as in the SENT validation)
-CASE_STAGGERED = StaggeredOptions(max_its=50, rel_tol=1e-4, accept_on_max=True,
-                                  contraction_estimate=True)
+@dataclass(frozen=True)
+class CaseDefaults:
+    """The time-integration and solver recipe of the representative cases, in one object.
+
+    Every case builds its scene from these (:data:`DEFAULTS`); ``dataclasses.replace``
+    gives a variant, ``to_dict()`` the JSON record (a study's run hash includes it, so a
+    change of defaults is a new run). Why each value is what it is, with the measurement
+    behind it, is in docs/modelling-choices.md under the item named here.
+
+    Attributes:
+        substep: largest (T, phi) substep [s] ("The (T, φ) substep cap of BDF2").
+        substep_tolerance: local-error tolerance of a (T, phi) substep longer than
+            ``substep``, T in K and phi dimensionless ("Longer (T, φ) substeps once the
+            front has passed").
+        damage_increment: wanted largest nodal change of d per mechanics/damage step, the
+            quasi-static blocks' step control ("Multirate time stepping").
+        substep_scheme: time discretization of the (T, phi) substeps ("BDF2 substeps and
+            history sampling").
+        sample_history: psi_0 sampled at every substep end for the damage history (same
+            item).
+        first_step_fraction: the first mechanics/damage step as a fraction of dt, the step
+            control's floor ``ngcryo.simulation.CHANGE_CONTROL_FLOOR`` ("The first step
+            matters").
+        predictor_order: order of the extrapolation that gives a (T, phi) substep its
+            initial guess.
+        newton: Newton options of the (T, phi) and damage blocks ("Newton tolerance of the
+            cases").
+        mechanics_newton: the mechanics block's: a monotone line search with more
+            iterations, a first full step allowed to raise the residual, fresh steps judged
+            by Deuflhard's natural monotonicity test ("Nonlinear solvers"; "Case IV: damage
+            under confined compression").
+        staggered: the staggered loop: the paper's rel_tol on the change of (u, p, d) or on
+            the estimated distance to the fixed point; a step of a crack running unstably
+            is accepted after ``max_its`` passes ("Staggered loop of the cases").
+        groups: the staggered grouping: (T, phi) together, then mechanics, then damage.
+    """
+
+    substep: float = 0.04
+    substep_tolerance: dict = field(default_factory=lambda: {"T": 0.005, "phi": 2e-4})
+    damage_increment: float = 0.005
+    substep_scheme: str = "bdf2"
+    sample_history: bool = True
+    first_step_fraction: float = CHANGE_CONTROL_FLOOR
+    predictor_order: int = 2
+    newton: NewtonOptions = NewtonOptions(rtol=1e-4, xtol=1e-4)
+    mechanics_newton: NewtonOptions = NewtonOptions(rtol=1e-4, xtol=1e-4, max_growth=1.0,
+                                                    max_its=50, first_step_growth=10.0,
+                                                    monotonicity="correction")
+    staggered: StaggeredOptions = StaggeredOptions(max_its=50, rel_tol=1e-4,
+                                                   accept_on_max=True,
+                                                   contraction_estimate=True)
+    groups: tuple = (("thermal", "freezing"), ("mechanics",), ("damage",))
+
+    def time_step(self) -> TimeStepOptions:
+        """The step control of the cases (``Scene.time_step``)."""
+        return TimeStepOptions(target_change={"d": self.damage_increment},
+                               substep_tolerance=dict(self.substep_tolerance),
+                               substep_scheme=self.substep_scheme,
+                               sample_history=self.sample_history,
+                               predictor_order=self.predictor_order,
+                               first_step_fraction=self.first_step_fraction)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-serializable values (options objects as dicts of their fields)."""
+        def plain(v):
+            if dataclasses.is_dataclass(v):
+                return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            if isinstance(v, dict):
+                return {str(k): plain(w) for k, w in v.items()}
+            if isinstance(v, (tuple, list)):
+                return [plain(w) for w in v]
+            return v
+        return plain(self)
 
 
-def _base_scene(mesh, material, end_time, dt, default_dt, **kw) -> Scene:
-    """Scene of a representative case with the multirate step control of the cases:
-    BDF2 (T, phi) substeps of ``THERMAL_SUBSTEP``, longer (up to the step) only where their
-    estimated time error is below ``SUBSTEP_TOLERANCE``, mechanics and damage steps of at most
-    ``dt`` (default ``default_dt``: 0.25 s, Case IV 0.05 s, never beyond the end time)
-    sized so that d changes by about ``DAMAGE_INCREMENT`` per step, the damage history
-    sampled at every substep end (``SUBSTEP_SCHEME``, ``SAMPLE_HISTORY``)."""
+#: the defaults every representative case uses
+DEFAULTS = CaseDefaults()
+# the same values under their former module names
+THERMAL_SUBSTEP = DEFAULTS.substep
+SUBSTEP_TOLERANCE = DEFAULTS.substep_tolerance
+DAMAGE_INCREMENT = DEFAULTS.damage_increment
+SUBSTEP_SCHEME = DEFAULTS.substep_scheme
+SAMPLE_HISTORY = DEFAULTS.sample_history
+FIRST_STEP_FRACTION = DEFAULTS.first_step_fraction
+PREDICTOR_ORDER = DEFAULTS.predictor_order
+CASE_NEWTON = DEFAULTS.newton
+CASE_MECHANICS_NEWTON = DEFAULTS.mechanics_newton
+CASE_STAGGERED = DEFAULTS.staggered
+CASE_GROUPS = DEFAULTS.groups
+
+
+#: the material parameters a case sets differently from the Table of the representative cases
+#: (``ngcryo.parameters.representative_cases``); a builder's ``overrides`` come on top
+CASE_MATERIAL: dict[str, dict] = {
+    "case1": {}, "case2": {}, "case3": {"beta": 8e-3},
+    "case4": {"G_c": 1.0, "mu": 1e3, "beta": 8e-3, "compression": "intact"},
+}
+
+
+def _base_scene(mesh, material, end_time, dt, default_dt, defaults: CaseDefaults = DEFAULTS,
+                **kw) -> Scene:
+    """Scene of a representative case with the multirate step control of ``defaults``:
+    (T, phi) substeps of at most ``defaults.substep``, longer only where their estimated
+    time error is below ``defaults.substep_tolerance``; mechanics and damage steps of at
+    most ``dt`` (default ``default_dt``, never beyond the end time) sized so that d changes
+    by about ``defaults.damage_increment`` per step."""
     instants = kw.pop("output_times")
     if dt is None:  # the case's default largest step, at most the whole (short) run
         dt = min(default_dt, end_time)
     return Scene(mesh=mesh, material=material, physics=PHYSICS, end_time=end_time, dt=dt,
                  output_times=tuple(t for t in instants if t <= end_time),
-                 groups=CASE_GROUPS, substep=min(THERMAL_SUBSTEP, dt), newton=CASE_NEWTON,
-                 newton_by_field={"mechanics": CASE_MECHANICS_NEWTON},
-                 staggered=CASE_STAGGERED,
-                 time_step=TimeStepOptions(target_change={"d": DAMAGE_INCREMENT},
-                                           substep_tolerance=SUBSTEP_TOLERANCE,
-                                           substep_scheme=SUBSTEP_SCHEME,
-                                           sample_history=SAMPLE_HISTORY,
-                                           predictor_order=PREDICTOR_ORDER,
-                                           first_step_fraction=FIRST_STEP_FRACTION), **kw)
+                 groups=defaults.groups, substep=min(defaults.substep, dt),
+                 newton=defaults.newton,
+                 newton_by_field={"mechanics": defaults.mechanics_newton},
+                 staggered=defaults.staggered, time_step=defaults.time_step(), **kw)
 
 
 def with_time_resolution(case: Case, substep: float | None = None,
                          damage_increment: float | None = None) -> Case:
     """``case`` with another time resolution of the cases' step control (in place; returned).
 
-    ``substep``: largest (T, phi) substep [s] (default ``THERMAL_SUBSTEP`` = 0.04 s), in
+    ``substep``: largest (T, phi) substep [s] (default ``DEFAULTS.substep``), in
     (0, dt]; ``damage_increment``: wanted largest nodal change of d per mechanics/damage step
-    (default ``DAMAGE_INCREMENT`` = 0.005), in (0, 1]. None keeps the case's value. At fine
+    (default ``DEFAULTS.damage_increment``), in (0, 1]. None keeps the case's value. At fine
     meshes the defaults leave max d several per cent below its time-converged value (Case I
     100^2: -9.8 %; substep 0.005 s: -4.5 %; docs/modelling-choices.md, "Time-step error of
     max d at fine meshes"); these are the two knobs that reduce that error.
@@ -280,7 +306,7 @@ def freeze_thaw_protocol(T_m: float, period: float):
 def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
           period: float = 8.55, refine: int = 0, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m."""
-    overrides = {"beta": 8e-3, **overrides}
+    overrides = {**CASE_MATERIAL["case3"], **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     inner_side = L_R / 2
@@ -334,7 +360,7 @@ def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
     inverted elements or a stalled mechanics Newton (docs/modelling-choices.md, "Case
     IV"). ``case4(compression="degraded")`` runs the paper's model.
     """
-    overrides = {"G_c": 1.0, "mu": 1e3, "beta": 8e-3, "compression": "intact", **overrides}
+    overrides = {**CASE_MATERIAL["case4"], **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     mesh = refine_uniformly(kidney_mesh(L_R, maxh=maxh), refine, curve_order=2)
@@ -350,5 +376,69 @@ def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
                 t_R, description="fixed kidney-like shape")
 
 
-CASES: dict[str, Callable[..., Case]] = {"case1": case1, "case2": case2, "case3": case3,
-                                          "case4": case4}
+# -- the registry ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CaseSpec:
+    """A registered case: its builder and what the CLI and the study need to know of it.
+
+    Attributes:
+        name: ``case1`` ...; the CLI's and the study's case name.
+        build: the builder, ``build(**options) -> Case``.
+        size_parameter: the builder's mesh-size keyword: ``"n"`` (cells per side, an int)
+            or ``"maxh"`` (element size [m]); ``--mesh-size`` and a study's ``mesh_size``
+            set it.
+        description: one line for ``ngcryo list``.
+    """
+
+    name: str
+    build: Callable[..., Case]
+    size_parameter: str
+    description: str = ""
+
+    def accepts(self, option: str) -> bool:
+        """Whether the builder takes the keyword ``option`` (e.g. ``grading``)."""
+        return option in inspect.signature(self.build).parameters
+
+    def defaults(self) -> dict:
+        """The builder's defaults of the run options: ``mesh_size``, ``dt``, ``end_time``
+        and ``period`` where it has one (None: decided by the case)."""
+        sig = inspect.signature(self.build).parameters
+        out = {"mesh_size": sig[self.size_parameter].default, "dt": sig["dt"].default,
+               "end_time": sig["end_time"].default}
+        if "period" in sig:
+            out["period"] = sig["period"].default
+        return out
+
+    def material(self, **overrides):
+        """The case's resolved :class:`~ngcryo.parameters.Material` with ``overrides``
+        (what the builder uses, without building the mesh)."""
+        return representative_cases(**{**CASE_MATERIAL.get(self.name, {}), **overrides})
+
+    @property
+    def integer_size(self) -> bool:
+        return self.size_parameter == "n"
+
+
+#: name -> CaseSpec of every case the CLI (``ngcryo run``, ``list``) and a study accept
+REGISTRY: dict[str, CaseSpec] = {}
+
+
+def register_case(spec: CaseSpec) -> CaseSpec:
+    """Add a case to :data:`REGISTRY` (and :data:`CASES`); ValueError for a taken name."""
+    if spec.name in REGISTRY:
+        raise ValueError(f"case {spec.name!r} is registered already")
+    if spec.size_parameter not in ("n", "maxh"):
+        raise ValueError(f"case {spec.name!r}: size_parameter = {spec.size_parameter!r}: "
+                         "allowed 'n', 'maxh'")
+    REGISTRY[spec.name] = spec
+    CASES[spec.name] = spec.build
+    return spec
+
+
+#: name -> builder (the registry's builders)
+CASES: dict[str, Callable[..., Case]] = {}
+for _spec in (CaseSpec("case1", case1, "n", "unconstrained freezing of a square sample"),
+              CaseSpec("case2", case2, "n", "constrained freezing of a square sample"),
+              CaseSpec("case3", case3, "maxh", "freeze-thaw of a square annulus"),
+              CaseSpec("case4", case4, "maxh", "fixed kidney-like shape")):
+    register_case(_spec)
