@@ -48,7 +48,7 @@ from pathlib import Path
 
 from . import checkpoint
 from . import pipeline as pl
-from .cases import CASES, Case, with_time_resolution
+from .cases import REGISTRY, Case, with_time_resolution
 from .simulation import Simulation
 from .io import TEMP_GLOB
 
@@ -111,8 +111,9 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
     ``history_energy``: ``Scene.history_energy`` (None keeps
     the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation)."""
-    if name not in CASES:
-        raise ValueError(f"case {name!r}: allowed {sorted(CASES)}")
+    if name not in REGISTRY:
+        raise ValueError(f"case {name!r}: allowed {sorted(REGISTRY)}")
+    spec = REGISTRY[name]
     if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 6:
         raise ValueError(f"refine = {refine!r}: must be an int in [0, 6] (cells split "
                          "2^refine times per direction)")
@@ -120,17 +121,18 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     if refine:
         kw["refine"] = refine
     if grading is not None:
-        if name not in ("case1", "case2"):
-            raise ValueError(f"grading = {grading!r}: only case1 and case2 have a graded "
-                             f"mesh, not {name}")
+        if not spec.accepts("grading"):
+            graded = [n for n, sp in REGISTRY.items() if sp.accepts("grading")]
+            raise ValueError(f"grading = {grading!r}: only {' and '.join(graded)} have a "
+                             f"graded mesh, not {name}")
         kw["grading"] = grading
     if mesh_size is not None:
-        kw["n" if name in ("case1", "case2") else "maxh"] = mesh_size
+        kw[spec.size_parameter] = mesh_size
     if dt is not None:
         kw["dt"] = dt
     if end_time is not None:
         kw["end_time"] = end_time
-    case = with_time_resolution(CASES[name](**kw), substep, damage_increment)
+    case = with_time_resolution(spec.build(**kw), substep, damage_increment)
     if history_energy is not None:
         case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
         case.scene.validate()
@@ -360,6 +362,8 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         if case.probe is not None:
             outputs.append(pl.Probe(case.probe, out / "probe.csv", header=(
                 f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")))
+        if log.isEnabledFor(logging.DEBUG):
+            outputs.append(pl.StepLog(case.name))
         outputs += [bar, pl.Checkpoints(ck_dir, every=checkpoint_every or RESTART_EVERY,
                                         write_every=bool(checkpoint_every),
                                         wall=checkpoint_wall,

@@ -38,7 +38,7 @@ import numpy as np
 from .errors import SimulationError
 
 __all__ = ["Callback", "Checkpoints", "Contours", "Output", "Probe", "Profiles", "RunLoop",
-           "Series", "StudyMetrics", "VTK", "matches"]
+           "Series", "StepLog", "StudyMetrics", "VTK", "matches"]
 
 
 def matches(t: float, instants) -> bool:
@@ -208,6 +208,23 @@ class Callback(Output):
         if self.at_output_only and not loop.at_output:
             return None
         return self.func(loop, info)
+
+
+class StepLog(Output):
+    """One DEBUG line per accepted step on the ``ngcryo`` logger (``ngcryo -v``)."""
+
+    def __init__(self, name: str = ""):
+        import logging
+
+        self.log = logging.getLogger("ngcryo")
+        self.name = name
+
+    def step(self, loop, info):
+        newton = sum(int(v) for v in info.report.newton_iterations.values())
+        self.log.debug("%sstep %d: t = %.6g s, dt = %.3g s, Newton %d, passes %d, retries %d%s",
+                       f"{self.name}: " if self.name else "", info.step, info.time, info.dt,
+                       newton, info.report.passes, info.retries,
+                       " (output instant)" if loop.at_output else "")
 
 
 class Profiles(Output):
