@@ -45,19 +45,15 @@ assuming the metric grows with the axis; each round runs ``points`` values in pa
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import difflib
-import fcntl
 import hashlib
-import inspect
-import io
 import itertools
 import json
+import logging
 import math
 import os
 import socket
-import sys
 import time
 import tomllib
 import uuid
@@ -69,6 +65,7 @@ from typing import Any
 
 from . import __version__
 from .io import atomic_path
+from .io import table as _table
 
 __all__ = [
     "MATERIAL_PARAMETERS",
@@ -79,6 +76,7 @@ __all__ = [
     "StudyError",
     "StudyReport",
     "build_case",
+    "column_types",
     "cooling_ramp",
     "execute_run",
     "latest_results",
@@ -86,8 +84,18 @@ __all__ = [
     "run_hash",
 ]
 
-SQUARE_CASES = ("case1", "case2")
-ALL_CASES = ("case1", "case2", "case3", "case4")
+from .cases import DEFAULTS, REGISTRY
+
+#: every registered case (ngcryo.cases.REGISTRY)
+ALL_CASES = tuple(REGISTRY)
+#: the cases whose mesh size is a number of cells per side (an int)
+SQUARE_CASES = tuple(n for n, spec in REGISTRY.items() if spec.integer_size)
+
+
+def _taking(option: str) -> tuple[str, ...]:
+    """The cases whose builder takes ``option``."""
+    return tuple(n for n, spec in REGISTRY.items() if spec.accepts(option))
+
 
 #: run options a study may set or sweep: name -> (kind, cases it applies to, meaning)
 RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
@@ -98,15 +106,16 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "substep": ("positive", ALL_CASES, "largest (T, phi) substep [s] (default 0.04)"),
     "damage_increment": ("fraction", ALL_CASES,
                          "wanted largest change of d per step (default 0.005)"),
-    "period": ("positive", ("case3",), "freeze-thaw period [s] of case3"),
-    "boundary_temperature": ("positive", SQUARE_CASES,
+    "period": ("positive", _taking("period"), "freeze-thaw period [s] of case3"),
+    "boundary_temperature": ("positive", _taking("boundary_temperature"),
                              "constant boundary temperature [K] (default 193 K)"),
-    "cooling_rate": ("positive", SQUARE_CASES,
+    "cooling_rate": ("positive", _taking("boundary_temperature"),
                      "linear ramp of the boundary from T_warm to T_cold [K/s]"),
-    "T_warm": ("positive", SQUARE_CASES, "start of the ramp [K] (default T_m)"),
-    "T_cold": ("positive", SQUARE_CASES, "end of the ramp [K] (default 193 K)"),
-    "hold_time": ("nonnegative", SQUARE_CASES, "time at T_warm before the ramp [s] (default 0)"),
-    "grading": ("nonnegative", SQUARE_CASES,
+    "T_warm": ("positive", _taking("boundary_temperature"), "start of the ramp [K] (default T_m)"),
+    "T_cold": ("positive", _taking("boundary_temperature"), "end of the ramp [K] (default 193 K)"),
+    "hold_time": ("nonnegative", _taking("boundary_temperature"),
+                  "time at T_warm before the ramp [s] (default 0)"),
+    "grading": ("nonnegative", _taking("grading"),
                 "cells graded towards the edges, beta of ngcryo.geometry.edge_grading"),
 }
 
@@ -132,6 +141,8 @@ METRIC_COLUMNS = (
 
 #: columns after the metrics: where and how a run executed
 RUN_INFO_COLUMNS = ("threads", "host", "ngcryo_version", "finished")
+
+log = logging.getLogger("ngcryo")
 
 SEARCH_OPTIONS = ("axis", "metric", "below", "bracket", "scale", "rtol", "max_rounds", "points")
 STUDY_KEYS = ("name", "description", "case", "fixed", "axes", "metrics", "search")
@@ -161,16 +172,34 @@ MATERIAL_PARAMETERS: dict[str, str] = _material_parameters()
 
 
 # -- hashing ---------------------------------------------------------------------------------
+#: version of the hashed record of a run (:func:`run_hash`)
+HASH_SCHEMA = 2
+
+
+def resolved_inputs(inputs: dict) -> dict:
+    """What decides a run besides its own inputs: the case's resolved material (the
+    Table's values, the case's own settings and the inputs' material parameters) and the
+    cases' time-integration and solver defaults (:data:`ngcryo.cases.DEFAULTS`)."""
+    material = {k: v for k, v in inputs.items() if k in MATERIAL_PARAMETERS}
+    return {"material": dataclasses.asdict(REGISTRY[inputs["case"]].material(**material)),
+            "defaults": DEFAULTS.to_dict()}
+
+
 def run_hash(inputs: dict, metrics: dict) -> str:
     """Stable key of one run: SHA-256 (first 16 hex digits) of the sorted, compact JSON of
-    ``{"inputs": ..., "metrics": ..., "ngcryo": version}``.
+    ``{"inputs", "metrics", "resolved", "schema"}``.
 
-    ``inputs`` are the resolved run inputs (the study's values with the case function's
-    defaults filled in, see :meth:`Study.runs`), ``metrics`` the metric options. Independent
-    of key order, of the process and of the machine; ``16`` and ``16.0`` differ only where
-    the parameter's type does not settle it (the study coerces every value to its type first).
+    ``inputs`` are the run's inputs with the case function's defaults filled in (see
+    :meth:`Study.runs`), ``metrics`` the metric options, ``resolved``
+    :func:`resolved_inputs` (the material and the solver defaults they resolve to). A
+    change of a default that decides a run therefore changes its hash (the run is done
+    again), a new ngcryo version that changes none does not. Independent of key order, of
+    the process and of the machine; ``16`` and ``16.0`` differ only where the parameter's
+    type does not settle it (the study coerces every value to its type first). Not
+    covered: a case's geometry and boundary data, which are code.
     """
-    payload = {"inputs": inputs, "metrics": metrics, "ngcryo": __version__}
+    payload = {"inputs": inputs, "metrics": metrics, "resolved": resolved_inputs(inputs),
+               "schema": HASH_SCHEMA}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -264,134 +293,44 @@ def execute_run(payload: dict) -> dict:
 
 
 # -- the results table -----------------------------------------------------------------------
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, float):
-        return "" if not math.isfinite(v) else repr(v)
-    return str(v)
+def column_types() -> dict:
+    """Column -> type of the results table (``mesh_size`` has none: an int for the cases
+    counted in cells, a float for the others)."""
+    types = {c: str for c in ("hash", "status", "error", "case", "freeze_measure", "host",
+                              "ngcryo_version", "finished")}
+    types.update({c: float for c in METRIC_COLUMNS})
+    types.update({c: int for c in ("steps", "retries", "newton_iterations", "threads")})
+    types.update({c: float for c in METRIC_OPTIONS if c not in types})
+    types.update({name: float for name, (kind, _, _) in RUN_PARAMETERS.items()
+                  if kind in ("positive", "nonnegative", "fraction")})
+    types.update({name: float for name in MATERIAL_PARAMETERS if name != "compression"})
+    return types
 
 
-def _parse(text: str):
-    if text == "":
-        return None
-    if text in ("true", "false"):
-        return text == "true"
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
-
-
-class ResultsTable:
-    """``results.csv``: append-only, one fsync-ed line per finished run, locked while a
-    study writes it (a second study on the same folder is refused)."""
+class ResultsTable(_table.ResultsTable):
+    """``results.csv``: append-only, one fsync-ed line per finished run, typed on reading,
+    locked while a study writes it (a second study on the same folder is refused)."""
 
     def __init__(self, path: str | Path, columns: Iterable[str]):
-        self.path = Path(path)
-        self.columns = list(columns)
-        self.rows: list[dict] = []
-        self._fd = None
-        self._lock = None
+        super().__init__(path, columns, column_types())
 
     def __enter__(self) -> ResultsTable:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = open(self.path.with_name(f".{self.path.name}.lock"), "a+")
         try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock.close()
-            raise StudyError(f"{str(self.path)!r} is being written by another running study; "
-                             "wait for it or choose another --out") from None
-        try:
-            self._open()
-        except BaseException:
-            self.close()
-            raise
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-        if self._lock is not None:
-            self._lock.close()
-            self._lock = None
-
-    def _open(self) -> None:
-        header, rows, rewrite = None, [], False
-        if self.path.exists():
-            text = self.path.read_text()
-            if text and not text.endswith("\n"):  # a write torn by a kill: drop that line
-                text = text[: text.rfind("\n") + 1]
-                rewrite = True
-            reader = csv.reader(io.StringIO(text))
-            header = next(reader, None)
-            for values in reader:
-                if header and len(values) == len(header):
-                    rows.append({k: _parse(v) for k, v in zip(header, values)})
-                else:
-                    rewrite = True
-        if header:
-            extra = [c for c in self.columns if c not in header]
-            self.columns = list(header) + extra
-            rewrite = rewrite or bool(extra)
-        if header is None or rewrite:
-            with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as fh:
-                w = csv.writer(fh, lineterminator="\n")
-                w.writerow(self.columns)
-                for r in rows:
-                    w.writerow([_cell(r.get(c)) for c in self.columns])
-        self.rows = rows
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
-
-    def append(self, row: dict) -> None:
-        """Append one row: one ``write`` of the whole line, then ``fsync``."""
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow([_cell(row.get(c)) for c in self.columns])
-        os.write(self._fd, buf.getvalue().encode())
-        os.fsync(self._fd)
-        self.rows.append({c: row.get(c) for c in self.columns})
-
-    def status(self) -> dict[str, str]:
-        """hash -> "ok" if any row of it is ok, else its last status."""
-        out: dict[str, str] = {}
-        for r in self.rows:
-            if out.get(r["hash"]) != "ok":
-                out[r["hash"]] = r["status"]
-        return out
+            return super().__enter__()
+        except _table.TableLocked as err:
+            raise StudyError(str(err)) from None
 
 
 def load_results(out: str | Path) -> list[dict]:
-    """All rows of ``OUT/results.csv`` (or of the CSV path given), numbers parsed."""
-    path = Path(out)
-    if path.is_dir():
-        path = path / "results.csv"
-    text = path.read_text()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    reader = csv.reader(io.StringIO(text))
-    header = next(reader, [])
-    return [{k: _parse(v) for k, v in zip(header, values)} for values in reader
-            if len(values) == len(header)]
+    """All rows of ``OUT/results.csv`` (or of the CSV path given), each cell with its
+    column's type (:func:`column_types`)."""
+    return _table.load_results(out, column_types())
 
 
 def latest_results(rows_or_out) -> list[dict]:
     """One row per hash: its ok row if there is one, else the last one."""
     rows = load_results(rows_or_out) if isinstance(rows_or_out, (str, Path)) else rows_or_out
-    best: dict[str, dict] = {}
-    for r in rows:
-        if best.get(r["hash"], {}).get("status") != "ok":
-            best[r["hash"]] = r
-    return list(best.values())
+    return _table.latest_results(rows)
 
 
 # -- execution backends ----------------------------------------------------------------------
@@ -467,8 +406,8 @@ class LocalBackend:
                         yield run.failed_row(f"the worker process died {breaks} times in a row "
                                              "(killed, out of memory or crashed)", self.threads)
                     return
-                print(f"ngcryo study: a worker process died; resubmitting {len(pending)} "
-                      "unfinished run(s)", file=sys.stderr)
+                log.warning("study: a worker process died; resubmitting %d unfinished "
+                            "run(s)", len(pending))
 
 
 class DaskBackend:
@@ -603,15 +542,7 @@ def _coerce(where: str, name: str, value, case: str | None):
 
 
 def _case_defaults(case: str) -> dict:
-    from .cases import CASES
-
-    sig = inspect.signature(CASES[case])
-    size = "n" if case in SQUARE_CASES else "maxh"
-    out = {"mesh_size": sig.parameters[size].default, "dt": sig.parameters["dt"].default,
-           "end_time": sig.parameters["end_time"].default}
-    if "period" in sig.parameters:
-        out["period"] = sig.parameters["period"].default
-    return out
+    return REGISTRY[case].defaults()
 
 
 # -- the study -------------------------------------------------------------------------------
@@ -890,7 +821,10 @@ class Study:
         threads : NGSolve/BLAS threads per run (1 is fastest per core, docs/studies.md).
         retry_failed : re-run points whose earlier runs failed.
         """
+        from .case_runner import warn_without_pardiso
+
         t0 = time.perf_counter()
+        warn_without_pardiso()
         out = Path(out) if out is not None else Path("results") / self.name
         out.mkdir(parents=True, exist_ok=True)
         with ResultsTable(out / "results.csv", self.columns()) as table:
@@ -936,8 +870,8 @@ class Study:
                                                       else [])))
                 what = (f"d_max = {row.get('d_max'):.3g}" if row["status"] == "ok" and
                         row.get("d_max") is not None else row["error"][:120])
-                print(f"[{k}/{len(runs)}] {row['status']:6s} {row['hash']} {point}: {what} "
-                      f"({row['wall_time']:.1f} s)", file=sys.stderr, flush=True)
+                log.info("[%d/%d] %-6s %s %s: %s (%.1f s)", k, len(runs), row["status"],
+                         row["hash"], point, what, row["wall_time"])
         return rows
 
     def _run_search(self, backend, table: ResultsTable, report: StudyReport,
@@ -1040,19 +974,14 @@ class Study:
 
     def _plots(self, out: Path, report: StudyReport) -> None:
         try:
-            import matplotlib.pyplot as plt
-
             from .study_plots import plot_metric, plot_search
 
             numeric = [a for a in self.axes if a != "case"]
             rows = latest_results(out)
-            fig = None
             if report.search is not None:
-                fig = plot_search(out, out / "search.png")
+                plot_search(out, out / "search.png")
             elif numeric and any(r["status"] == "ok" for r in rows):
                 hue = next((a for a in self.axes if a != numeric[0]), None)
-                fig = plot_metric(rows, numeric[0], "d_max", hue=hue, path=out / "d_max.png")
-            if fig is not None:
-                plt.close(fig)
+                plot_metric(rows, numeric[0], "d_max", hue=hue, path=out / "d_max.png")
         except Exception as err:  # noqa: BLE001 - a plot never fails a finished study
-            print(f"ngcryo study: plots skipped: {_one_line(err)}", file=sys.stderr)
+            log.warning("study: plots skipped: %s", _one_line(err))

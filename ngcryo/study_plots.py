@@ -1,6 +1,9 @@
 """Plots of a study's results table: a metric against an axis, and a threshold search.
 
-Kept apart from :mod:`ngcryo.study` so that the workers never import matplotlib.
+Kept apart from :mod:`ngcryo.study` so that the workers never import matplotlib; this
+module imports nothing of the study (it reads the table through :mod:`ngcryo.io.table`).
+The figures are pyplot-free (:func:`ngcryo.io.plots.figure`): they leave the user's pyplot
+state and backend alone; pass ``ax`` to draw into a figure of your own.
 """
 
 from __future__ import annotations
@@ -8,10 +11,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib.pyplot as plt
+from .io import figure, save_figure
+from .io.table import latest_results, load_results
 
-from .study import latest_results
-from .io import save_figure
+#: the columns plotting needs as text (the others are parsed as numbers where they are)
+_TEXT = {"hash": str, "status": str, "error": str, "case": str}
 
 __all__ = ["plot_metric", "plot_search"]
 
@@ -25,7 +29,7 @@ LABELS = {"cooling_rate": "cooling rate [K/s]", "d_max": r"max $d$ [-]",
 
 def _rows(results):
     if isinstance(results, (str, Path)):
-        return latest_results(results)
+        return latest_results(load_results(results, _TEXT))
     return latest_results(list(results))
 
 
@@ -53,7 +57,7 @@ def plot_metric(results, x: str, y: str = "d_max", hue: str | None = None, *, ax
         raise ValueError(f"plot_metric: no ok run has both {x!r} and {y!r}")
     fig = None
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5.0, 3.6))
+        fig, ax = figure((5.0, 3.6))
     groups: dict = {}
     for r in ok:
         groups.setdefault(r.get(hue) if hue else None, []).append(r)
@@ -87,7 +91,7 @@ def plot_search(out, path=None, title: str | None = None):
     out = Path(out)
     s = json.loads((out / "search.json").read_text())
     pts = sorted((v, m) for v, m in s["points"] if m is not None)
-    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    fig, ax = figure((5.2, 3.6))
     searched = {v for r in s["rounds"] for v in r["points"]}
     sweep = [(v, m) for v, m in pts if v not in searched]
     ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", color="0.6", lw=1)

@@ -13,14 +13,15 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
-from ngcryo import __version__
 from ngcryo.cases import THERMAL_SUBSTEP
 from ngcryo.cli import main
-from ngcryo.study import (ResultsTable, Study, StudyError, build_case, cooling_ramp,
-                          load_results, run_hash)
+from ngcryo.study import (HASH_SCHEMA, ResultsTable, Study, StudyError, build_case,
+                          cooling_ramp,
+                          load_results, resolved_inputs, run_hash)
 
 TINY = {"mesh_size": 8, "dt": 0.02, "end_time": 0.1}
 
@@ -86,8 +87,8 @@ def test_cli_exits_2_with_the_message(tmp_path, capsys):
 # -- hashes ----------------------------------------------------------------------------------
 def test_hash_is_stable_and_covers_the_inputs(tmp_path):
     """Key order and 1 vs 1.0 do not change a run's hash; any input or metric option does.
-    The hash is SHA-256 of the sorted compact JSON of inputs, metric options and version,
-    and a fresh interpreter computes the same."""
+    The hash is SHA-256 of the sorted compact JSON of inputs, metric options and what they
+    resolve to (material, solver defaults), and a fresh interpreter computes the same."""
     a = Study.from_toml(_toml(tmp_path, "[fixed]\nmesh_size = 8\nG_c = 1\nend_time = 0.1\n",
                               "a.toml"))
     b = Study.from_toml(_toml(tmp_path, "[fixed]\nend_time = 0.1\nG_c = 1.0\nmesh_size = 8.0\n",
@@ -96,7 +97,8 @@ def test_hash_is_stable_and_covers_the_inputs(tmp_path):
     assert ra.hash == rb.hash and ra.inputs == rb.inputs
     # the case's default is filled in (None: the case's own default largest step)
     assert "dt" in ra.inputs and (ra.inputs["dt"] is None or ra.inputs["dt"] > 0)
-    payload = {"inputs": ra.inputs, "metrics": ra.metrics, "ngcryo": __version__}
+    payload = {"inputs": ra.inputs, "metrics": ra.metrics,
+               "resolved": resolved_inputs(ra.inputs), "schema": HASH_SCHEMA}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     assert ra.hash == hashlib.sha256(text.encode()).hexdigest()[:16]
     other = Study("case1", fixed={"mesh_size": 8, "G_c": 1.0, "end_time": 0.2}).runs()[0]
@@ -110,6 +112,56 @@ def test_hash_is_stable_and_covers_the_inputs(tmp_path):
                          env=env, check=True).stdout.strip()
     assert out == ra.hash
     assert run_hash(ra.inputs, ra.metrics) == ra.hash
+
+
+def test_hash_follows_the_resolved_defaults_not_the_version(monkeypatch):
+    """ngcryo shall re-run a study point when a default that decides it changes (the cases'
+    solver defaults, the case's material), and keep it across a version that changes none:
+    the hash covers the resolved inputs, not the version string."""
+    import dataclasses
+
+    import ngcryo
+    import ngcryo.study as study_module
+
+    run = Study("case1", fixed={"mesh_size": 8, "end_time": 0.1}).runs()[0]
+    monkeypatch.setattr(ngcryo, "__version__", "99.0")
+    monkeypatch.setattr(study_module, "__version__", "99.0")
+    assert run_hash(run.inputs, run.metrics) == run.hash
+    changed = dataclasses.replace(study_module.DEFAULTS, damage_increment=0.0025)
+    monkeypatch.setattr(study_module, "DEFAULTS", changed)
+    assert run_hash(run.inputs, run.metrics) != run.hash
+    monkeypatch.undo()
+    case3 = Study("case3", fixed={"end_time": 0.1}).runs()[0]
+    assert resolved_inputs(case3.inputs)["material"]["freezing"]["beta"] == 8e-3
+
+
+def test_results_are_read_with_their_column_types(tmp_path):
+    """A hash of digits (or digits and one e) stays text when the table is read back; the
+    counts are ints, the metrics floats, an empty cell None."""
+    from ngcryo.study import ResultsTable
+
+    columns = ["hash", "status", "error", "case", "mesh_size", "d_max", "steps"]
+    with ResultsTable(tmp_path / "results.csv", columns) as table:
+        table.append({"hash": "1234567890123456", "status": "ok", "error": "", "case": "case1",
+                      "mesh_size": 8, "d_max": 0.25, "steps": 12})
+        table.append({"hash": "12345e6789012345", "status": "failed", "error": "true",
+                      "case": "case3", "mesh_size": 0.0005, "d_max": None, "steps": None})
+    rows = load_results(tmp_path)
+    assert [r["hash"] for r in rows] == ["1234567890123456", "12345e6789012345"]
+    assert rows[0]["steps"] == 12 and isinstance(rows[0]["steps"], int)
+    assert rows[0]["mesh_size"] == 8 and rows[1]["mesh_size"] == 0.0005
+    assert rows[1]["error"] == "true" and rows[1]["d_max"] is None
+
+
+def test_study_plots_does_not_import_the_study():
+    """study_plots reads the table through ngcryo.io.table: no import cycle with study."""
+    import ast
+
+    import ngcryo.study_plots as sp
+
+    tree = ast.parse(Path(sp.__file__).read_text())
+    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert "study" not in imported and "ngcryo.study" not in imported
 
 
 def test_cooling_ramp_and_boundary_temperature():
