@@ -1,14 +1,18 @@
-"""Command line: ``ngcryo run CASE``, ``validate NAME``, ``study FILE``, ``list``, ``--version``.
+"""Command line: ``ngcryo run CASE``, ``converge CASE``, ``validate NAME``, ``study FILE``,
+``list``, ``--version``.
 
 Exit status 2 with a one-line message for bad input (argparse and ValueError), 1 for a run
 that stopped (SimulationError), 128 + the signal number for a run stopped by SIGINT (130) or
-SIGTERM (143) after writing its checkpoint -- the message says how to resume it.
+SIGTERM (143) after writing its checkpoint -- the message says how to resume it. Messages
+go through the ``ngcryo`` logger to stderr (``-q``: warnings only, ``-v``: every step);
+stdout carries the result only: the short report, or the JSON summary with ``--json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import shlex
 import sys
@@ -16,37 +20,94 @@ from pathlib import Path
 
 __all__ = ["main"]
 
+log = logging.getLogger("ngcryo")
+
+DESCRIPTION = ("Coupled freezing, finite-deformation mechanics and phase-field damage for "
+               "cryopreservation: the representative cases, validations, convergence "
+               "estimates and parameter studies of Saeedi, Devireddy & Kothari (2026).")
+
+EPILOG = """examples:
+  ngcryo run case1                          Case I at its defaults into results/case1
+  ngcryo run case1 --json | jq .d_max       the summary as JSON on stdout
+  ngcryo run case2 --mesh-size 64 --set G_c=1.0 --out results/case2-fine
+  ngcryo run case1 --resume results/case1   continue an interrupted run
+  ngcryo converge case1 --levels 3          discretization error of max d
+  ngcryo validate all                       the paper's validations at CI size
+  ngcryo study ramp.toml --workers 2        a parameter study (docs/studies.md)
+  ngcryo list --params                      every material parameter with unit and range
+"""
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults shown where there is one to show (not for None, False or empty lists:
+    their help says what they mean); the epilog's layout kept."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False, [], argparse.SUPPRESS) or "%(default)" in (
+                action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
 
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
+    from .cases import DEFAULTS, REGISTRY
+    from .case_runner import CHECKPOINT_WALL, RESTART_EVERY
 
-    p = argparse.ArgumentParser(prog="ngcryo", description=__doc__.splitlines()[0])
+    cases = list(REGISTRY)
+    graded = "/".join(n for n, spec in REGISTRY.items() if spec.accepts("grading"))
+    sizes = ", ".join(f"{n}: {'cells per side' if spec.integer_size else 'maxh [m]'} "
+                      f"(default {spec.defaults()['mesh_size']:g})"
+                      for n, spec in REGISTRY.items())
+    p = argparse.ArgumentParser(prog="ngcryo", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=_Formatter)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
-    ls = sub.add_parser("list", help="list the validations and cases (--params: the material "
-                        "parameters)")
+    verbosity = p.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true",
+                           help="warnings and errors only (no progress bar or messages)")
+    verbosity.add_argument("-v", "--verbose", action="store_true",
+                           help="also one line per accepted step")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                           title="commands")
+
+    def command(name, help):
+        cmd = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
+                             formatter_class=_Formatter)
+        group = cmd.add_mutually_exclusive_group()  # also after the command: ngcryo run -q
+        group.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                           help="warnings and errors only")
+        group.add_argument("-v", "--verbose", action="store_true",
+                           default=argparse.SUPPRESS, help="also one line per accepted step")
+        return cmd
+
+    ls = command("list", "list the cases and validations (--params: the material parameters)")
     ls.add_argument("--params", action="store_true",
                     help="every material parameter with its unit, the representative cases' "
                          "value and the allowed range")
-    r = sub.add_parser("run", help="run one of the paper's representative cases (§5)")
-    r.add_argument("case", choices=["case1", "case2", "case3", "case4"])
-    r.add_argument("--out", default=None, help="output folder (default results/CASE)")
+    r = command("run", "run one of the paper's representative cases (paper section 5)")
+    r.add_argument("case", choices=cases, help="the case (ngcryo list)")
+    r.add_argument("--out", default=None, help="output folder (default: results/CASE)")
     r.add_argument("--mesh-size", type=float, default=None,
-                   help="cells per side (case1/2) or maxh [m] (case3/4)")
-    r.add_argument("--dt", type=float, default=None, help="largest time step [s]")
-    r.add_argument("--end-time", type=float, default=None, help="end time [s]")
+                   help=f"mesh size; {sizes}")
+    r.add_argument("--dt", type=float, default=None,
+                   help="largest time step [s] (default: the case's)")
+    r.add_argument("--end-time", type=float, default=None,
+                   help="end time [s] (default: the case's)")
     r.add_argument("--substep", type=float, default=None, metavar="H",
-                   help="largest (T, phi) substep [s] (default 0.04; smaller for a "
-                        "time-converged max d at fine meshes, docs/cases.md)")
+                   help=f"largest (T, phi) substep [s] (default {DEFAULTS.substep:g}, at most "
+                        "dt); smaller for a time-converged max d at fine meshes "
+                        "(docs/cases.md)")
     r.add_argument("--damage-increment", type=float, default=None, metavar="X",
-                   help="wanted largest change of d per step (default 0.005)")
+                   help="wanted largest change of d per step (default "
+                        f"{DEFAULTS.damage_increment:g})")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
-                   help="material parameter override, e.g. --set G_c=1.0 (repeatable)")
+                   help="material parameter override, e.g. --set G_c=1.0 (repeatable; "
+                        "ngcryo list --params)")
     r.add_argument("--refine", type=int, default=0, metavar="K",
                    help="split every cell K times (h / 2^K) and halve the substep cap and "
-                        "the damage increment K times with it (default 0)")
+                        "the damage increment K times with it")
     r.add_argument("--grading", type=float, default=None, metavar="BETA",
-                   help="case1/2: cells graded towards the edges (0: uniform; see "
+                   help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
@@ -58,41 +119,45 @@ def _parser() -> argparse.ArgumentParser:
                    help="continue the interrupted run in DIR from its last checkpoint, with "
                         "the options stored there (options given again must agree)")
     r.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                   help="restart points every N steps (default 10), each with a checkpoint "
-                        "(always: at each output instant, on SIGINT/SIGTERM, at the end); a "
-                        "run resumed from a restart point repeats the uninterrupted one")
-    r.add_argument("--checkpoint-wall", type=float, default=None, metavar="S",
+                   help=f"restart points every N steps (default {RESTART_EVERY}), each with a "
+                        "checkpoint (always: at each output instant, on SIGINT/SIGTERM, at "
+                        "the end); a run resumed from a restart point repeats the "
+                        "uninterrupted one")
+    r.add_argument("--checkpoint-wall", type=float, default=CHECKPOINT_WALL, metavar="S",
                    help="checkpoint at the first restart point after S seconds of wall "
-                        "time (default 300; 0: never)")
+                        "time (0: never)")
     r.add_argument("--json", action="store_true",
                    help="print the run's summary.json to stdout instead of the short report "
                         "(e.g. for | jq)")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bar (default: a bar on a terminal only)")
-    c = sub.add_parser("converge", help="run a case at refine = 0 .. LEVELS-1 and estimate "
-                       "the discretization error of max d and Gamma (docs/accuracy.md)")
-    c.add_argument("case", choices=["case1", "case2", "case3", "case4"])
-    c.add_argument("--levels", type=int, default=3, help="refinement levels (default 3)")
-    c.add_argument("--end-time", type=float, default=None, help="end time [s]")
+    c = command("converge", "run a case at refine = 0 .. LEVELS-1 and estimate the "
+                "discretization error of max d and Gamma (docs/accuracy.md)")
+    c.add_argument("case", choices=cases, help="the case (ngcryo list)")
+    c.add_argument("--levels", type=int, default=3, help="refinement levels")
+    c.add_argument("--end-time", type=float, default=None,
+                   help="end time [s] (default: the case's)")
     c.add_argument("--mesh-size", type=float, default=None,
-                   help="level-0 cells per side (case1/2) or maxh [m] (case3/4)")
+                   help="level-0 mesh size (as for run)")
     c.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override (repeatable)")
     c.add_argument("--grading", type=float, default=None, metavar="BETA",
-                   help="case1/2: cells graded towards the edges (as for run)")
+                   help=f"{graded}: cells graded towards the edges (as for run)")
     c.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
-                   help="psi_0 evaluation (as for run)")
-    c.add_argument("--out", default=None, help="folder (default results/CASE-converge)")
+                   help="psi_0 evaluation (as for run; default pressure)")
+    c.add_argument("--out", default=None, help="folder (default: results/CASE-converge)")
     c.add_argument("--resume", action="store_true",
                    help="keep the levels already complete in --out; resume a killed one")
-    v = sub.add_parser("validate", help="run one of the paper's validations (§4)")
-    v.add_argument("name", choices=["stefan", "uniaxial", "sent", "all"])
+    v = command("validate", "run one of the paper's validations (paper section 4)")
+    v.add_argument("name", choices=["stefan", "uniaxial", "sent", "all"],
+                   help="the validation, or all three")
     v.add_argument("--full", action="store_true", help="full size (see docs/validation.md)")
     v.add_argument("--out", default="results/validation", help="output folder")
-    st = sub.add_parser("study", help="run a parameter study from a TOML file "
-                        "(docs/studies.md)")
+    v.add_argument("--json", action="store_true",
+                   help="print the summaries as one JSON object on stdout")
+    st = command("study", "run a parameter study from a TOML file (docs/studies.md)")
     st.add_argument("file", help="study file (TOML: case, [fixed], [axes], [metrics], [search])")
-    st.add_argument("--out", default=None, help="results folder (default results/NAME)")
+    st.add_argument("--out", default=None, help="results folder (default: results/NAME)")
     st.add_argument("--workers", type=int, default=None,
                     help="local processes (default: the usable cores)")
     st.add_argument("--scheduler", default=None, metavar="ADDR",
@@ -101,27 +166,31 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_HANDLER = None
+
+
+def _configure_logging(args) -> None:
+    """The ``ngcryo`` logger to stderr: INFO by default, WARNING with -q, DEBUG with -v."""
+    global _HANDLER
+    level = (logging.WARNING if getattr(args, "quiet", False) else
+             logging.DEBUG if getattr(args, "verbose", False) else logging.INFO)
+    if _HANDLER is not None:
+        log.removeHandler(_HANDLER)
+    _HANDLER = logging.StreamHandler(sys.stderr)
+    _HANDLER.setFormatter(logging.Formatter("ngcryo: %(message)s"))
+    log.addHandler(_HANDLER)
+    log.setLevel(level)
+    log.propagate = False
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    _configure_logging(args)
     from .errors import SimulationError
     from .validation.runner import VALIDATIONS, run_validation
 
     if args.command == "list":
-        from .cases import CASES
-
-        if args.params:
-            from .parameters import parameter_table
-
-            rows = parameter_table()
-            print(f"{'parameter':12s} {'unit':14s} {'value':>12s}  {'allowed':22s} description")
-            for r in rows:
-                value = r["value"] if isinstance(r["value"], str) else f"{r['value']:.6g}"
-                print(f"{r['name']:12s} {r['unit']:14s} {value:>12s}  {r['allowed']:22s} "
-                      f"{r['description']}")
-            return 0
-        print("cases:", ", ".join(CASES))
-        print("validations:", ", ".join(VALIDATIONS))
-        return 0
+        return _list(args, VALIDATIONS)
     try:
         if args.command == "run":
             return _run(args)
@@ -130,16 +199,41 @@ def main(argv=None) -> int:
         if args.command == "converge":
             return _converge(args)
         names = list(VALIDATIONS) if args.name == "all" else [args.name]
+        summaries = {}
         for name in names:
-            summary = run_validation(name, args.out, args.full)
-            print(f"{name}: {json.dumps(summary, indent=2)}")
-            print(f"wrote {args.out}/{name}.csv, .png, .json")
+            summaries[name] = run_validation(name, args.out, args.full)
+            log.info("wrote %s/%s.csv, .png, .json", args.out, name)
+            if not args.json:
+                print(f"{name}: {json.dumps(summaries[name], indent=2)}")
+        if args.json:
+            print(json.dumps(summaries, indent=2))
     except ValueError as err:  # bad input: one line naming the parameter, exit status 2
         print("ngcryo: error: " + " ".join(str(err).split()), file=sys.stderr)
         return 2
     except SimulationError as err:
         print(f"ngcryo: the run stopped: {err}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _list(args, validations) -> int:
+    """``ngcryo list [--params]``."""
+    from .cases import REGISTRY
+
+    if args.params:
+        from .parameters import parameter_table
+
+        rows = parameter_table()
+        print(f"{'parameter':12s} {'unit':14s} {'value':>12s}  {'allowed':22s} description")
+        for r in rows:
+            value = r["value"] if isinstance(r["value"], str) else f"{r['value']:.6g}"
+            print(f"{r['name']:12s} {r['unit']:14s} {value:>12s}  {r['allowed']:22s} "
+                  f"{r['description']}")
+        return 0
+    print("cases:")
+    for name, spec in REGISTRY.items():
+        print(f"  {name:10s} {spec.description}")
+    print("validations:", ", ".join(validations))
     return 0
 
 
@@ -189,11 +283,13 @@ def _overrides(items) -> dict:
 
 
 def _mesh_size(args):
-    """``--mesh-size``: cells per side (int) for case1/2, maxh [m] for case3/4, or None."""
+    """``--mesh-size``: cells per side (int) or maxh [m], as the case counts it; or None."""
+    from .cases import REGISTRY
+
     size = args.mesh_size
     if size is None:
         return None
-    if args.case in ("case1", "case2"):
+    if REGISTRY[args.case].integer_size:
         if not (math.isfinite(size) and size >= 1 and size == int(size)):
             raise ValueError(f"--mesh-size {size!r}: {args.case} needs a whole number of "
                              "cells per side >= 1")
@@ -205,12 +301,15 @@ def _mesh_size(args):
 
 
 def _grading(args):
-    """``--grading``: for case1/2 only, a number in [0, 5]."""
+    """``--grading``: for the cases with a graded mesh only, a number in [0, 5]."""
+    from .cases import REGISTRY
+
     if args.grading is None:
         return None
-    if args.case not in ("case1", "case2"):
-        raise ValueError(f"--grading {args.grading!r}: only case1 and case2 have a graded "
-                         f"mesh, not {args.case}")
+    if not REGISTRY[args.case].accepts("grading"):
+        graded = [n for n, spec in REGISTRY.items() if spec.accepts("grading")]
+        raise ValueError(f"--grading {args.grading!r}: only {' and '.join(graded)} have a "
+                         f"graded mesh, not {args.case}")
     if not (math.isfinite(args.grading) and 0 <= args.grading <= 5):
         raise ValueError(f"--grading {args.grading!r}: must be a number in [0, 5] (0: uniform)")
     return float(args.grading)
@@ -257,10 +356,10 @@ def _run(args) -> int:
                      options["set"], options.get("substep"), options.get("damage_increment"),
                      options.get("refine", 0), options.get("history_energy"),
                      options.get("grading"))
-    wall = 300.0 if args.checkpoint_wall is None else args.checkpoint_wall
+    wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,
-                           progress=False if args.no_progress else None,
+                           progress=False if args.no_progress or args.quiet else None,
                            checkpoint_every=args.checkpoint_every, checkpoint_wall=wall,
                            options=options)
     except RunInterrupted as stop:
@@ -280,8 +379,8 @@ def _run(args) -> int:
         gamma = f", crack energy {crack['end']:.4g} J/m" if crack.get("end") is not None else ""
         print(f"max d {summary['d_max']:.6g}{gamma} (their discretization error: ngcryo "
               f"converge {args.case}, docs/accuracy.md)")
-    print(f"wrote {out}/: profiles.csv/.png, contours.png, series.csv/.png, vtk/, "
-          "summary.json, checkpoint/")
+    log.info("wrote %s/: profiles.csv/.png, contours.png, series.csv/.png, vtk/, "
+             "summary.json, checkpoint/", out)
     return 0
 
 
@@ -293,7 +392,8 @@ def _study(args) -> int:
         raise ValueError(f"--workers {args.workers}: must be >= 1")
     study = Study.from_toml(args.file)
     try:
-        report = study.run(args.out, workers=args.workers, scheduler=args.scheduler)
+        report = study.run(args.out, workers=args.workers, scheduler=args.scheduler,
+                           progress=not args.quiet)
     except KeyboardInterrupt:
         print("ngcryo study: interrupted; every finished run is in the table, run the same "
               "command again to continue", file=sys.stderr)
