@@ -4,8 +4,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
 
 ``state-NNNNNNN.npz`` (``N`` = the step count), the arrays (``numpy.savez``, uncompressed):
     ``gf/<sym>``, ``gf_old/<sym>``   every unknown's current and last accepted vector
-    ``H``, ``H_old``                 damage history (IntegrationRuleSpace vectors), if active
-    ``block<k>/inputs/<sym>``        a lazy block's inputs at its last solve, if any
+    ``H``, ``H_old``                 the fields' own arrays (``Field.state_dict()``): the
+                                     damage history (IntegrationRuleSpace vectors), if active
     ``<object>/<key>``               the arrays of the time-integration objects'
                                      ``state_dict()`` (:data:`STATE_OBJECTS`), e.g.
                                      ``substepper/carry/T``, ``step_predictor/carry/u``
@@ -18,8 +18,8 @@ A checkpoint is a folder (``OUT/checkpoint/`` for ``ngcryo run``) with two files
     ``arrays`` (the npz file name) and ``arrays_sha256``, ``t``, ``step_count``,
     ``dt`` (last step), ``time_integration`` (per object of :data:`STATE_OBJECTS` the
     entries of its ``state_dict()`` that are not arrays, e.g. the controller's ``dt_next``),
-    ``blocks`` (name,
-    ``reference_norms``, whether lazy inputs are stored), ``damage`` (``last_projection``),
+    ``blocks`` (name, ``reference_norms``), ``fields`` (per field the entries of its
+    ``state_dict()`` that are not arrays, e.g. damage's ``last_projection``),
     ``history`` (one entry per accepted step: the counters of ``StepInfo``/``StepReport``),
     ``fingerprint`` (see :func:`fingerprint`), ``extra`` (JSON data of the caller),
     ``versions`` (ngcryo, ngsolve, numpy) and ``created`` (UTC, ISO 8601).
@@ -133,7 +133,7 @@ def fingerprint(sim) -> dict:
         "displacement": [[bc.region, int(bc.component), _plain(bc.value)]
                          for bc in s.displacement],
         "pins": _plain(list(s.pins)),
-        "bounds_tol": float(s.bounds_tol), "lazy": _plain(s.lazy),
+        "bounds_tol": float(s.bounds_tol),
         "newton": _plain(s.newton), "staggered": _plain(s.staggered),
         "time_step": _plain(s.time_step),
         "substep": _plain(s.substep),
@@ -209,22 +209,19 @@ def state(sim) -> tuple[dict, dict]:
     for sym, gf in sim.store.gf.items():
         arrays[f"gf/{sym}"] = gf.vec.FV().NumPy().copy()
         arrays[f"gf_old/{sym}"] = sim.store.gf_old[sym].vec.FV().NumPy().copy()
-    meta_damage = None
-    if "damage" in sim.fields:
-        dmg = sim.fields["damage"]
-        arrays["H"] = dmg.history.vec.FV().NumPy().copy()
-        arrays["H_old"] = dmg.history_old.vec.FV().NumPy().copy()
-        meta_damage = {"last_projection": float(dmg.last_projection)}
+    fields = {}
+    for name, f in sim.fields.items():  # a field's own state (damage: H, H_old)
+        fields[name] = {}
+        for key, value in f.state_dict().items():
+            if isinstance(value, np.ndarray):
+                arrays[key] = value
+            else:
+                fields[name][key] = value
     blocks = []
-    for k, block in enumerate(sim.blocks):
-        inputs = getattr(block, "_inputs_at_solve", None)
-        if inputs is not None:
-            for sym, vec in inputs.items():
-                arrays[f"block{k}/inputs/{sym}"] = np.asarray(vec).copy()
+    for block in sim.blocks:
         ref = block.reference_norms
         blocks.append({"name": block.name,
-                       "reference_norms": None if ref is None else [float(v) for v in ref],
-                       "inputs": None if inputs is None else sorted(inputs)})
+                       "reference_norms": None if ref is None else [float(v) for v in ref]})
     integration = {}
     for name in STATE_OBJECTS:
         obj = getattr(sim, name)
@@ -239,7 +236,7 @@ def state(sim) -> tuple[dict, dict]:
     arrays["mesh/points"] = _mesh_points(sim)
     meta = {"t": float(sim.t), "step_count": int(sim.step_count),
             "dt": float(sim.dt.Get()), "time_integration": integration, "blocks": blocks,
-            "damage": meta_damage,
+            "fields": fields,
             "history": [_history_entry(info) for info in sim.history],
             "fingerprint": fingerprint(sim)}
     return arrays, meta
@@ -373,19 +370,12 @@ def restore(sim, arrays: dict, meta: dict) -> None:
     for sym, gf in sim.store.gf.items():
         _set(gf, arrays[f"gf/{sym}"], f"gf/{sym}")
         _set(sim.store.gf_old[sym], arrays[f"gf_old/{sym}"], f"gf_old/{sym}")
-    if "damage" in sim.fields:
-        dmg = sim.fields["damage"]
-        _set(dmg.history, arrays["H"], "H")
-        _set(dmg.history_old, arrays["H_old"], "H_old")
-        dmg.last_projection = float((meta.get("damage") or {}).get("last_projection", 0.0))
-    for k, (block, saved) in enumerate(zip(sim.blocks, meta["blocks"])):
+    for name, f in sim.fields.items():
+        saved = meta["fields"][name]
+        f.load_state_dict({**saved, **{k: v for k, v in arrays.items() if "/" not in k}})
+    for block, saved in zip(sim.blocks, meta["blocks"]):
         ref = saved["reference_norms"]
         block.reference_norms = None if ref is None else list(ref)
-        if saved["inputs"] is None:
-            block._inputs_at_solve = None
-        else:
-            block._inputs_at_solve = {s: arrays[f"block{k}/inputs/{s}"].copy()
-                                      for s in saved["inputs"]}
         block.solver_cache.clear()  # factorizations are not saved: refactorize
     sim.t = float(meta["t"])
     sim.step_count = int(meta["step_count"])

@@ -21,22 +21,16 @@ import numpy as np
 from .parameters import Material
 from .solvers.newton import NewtonOptions
 from .solvers.options_check import require_bool
+from .physics import field_classes
 from .solvers.staggered import StaggeredOptions
-from .store import SYMBOL_FIELD
 
-__all__ = ["PHYSICS", "OUTPUTS", "DisplacementBC", "Pin", "TimeStepOptions", "Scene",
-           "PAPER_GROUPS"]
+__all__ = ["PHYSICS", "DisplacementBC", "Pin", "TimeStepOptions", "Scene", "PAPER_GROUPS"]
 
-PHYSICS = ("thermal", "freezing", "mechanics", "damage")
-
-#: output quantity -> field it needs
-OUTPUTS = {"T": "thermal", "phi": "freezing", "u": "mechanics", "p": "mechanics",
-           "P": "mechanics", "psi_el": "mechanics", "d": "damage", "H": "damage"}
+#: the fields of the paper's model (``ngcryo.physics``), in the order they are built
+PHYSICS = tuple(cls.name for cls in field_classes())
 
 #: the paper's staggered grouping (§4.1): monolithic (u, p, T, phi), then damage
 PAPER_GROUPS = (("mechanics", "thermal", "freezing"), ("damage",))
-
-SYMBOLS = ("T", "phi", "u", "p", "d")  #: the unknowns
 #: a scene needing more steps than this (end_time / dt) is refused: it would never finish
 MAX_STEPS = 1e9
 #: time discretizations of the substepped first block (TimeStepOptions.substep_scheme)
@@ -45,6 +39,16 @@ SUBSTEP_SCHEMES = ("backward-euler", "bdf2")
 COMPILE_MODES = ("auto", "fast", "real", "none")
 #: above this many unknowns (all fields) ``compile="auto"`` builds the forms as C++
 AUTO_REAL_NDOF = 100_000
+
+
+def _fields() -> list[str]:
+    """Names of the registered fields (``ngcryo.physics.register_field``)."""
+    return [cls.name for cls in field_classes()]
+
+
+def _symbols() -> list[str]:
+    """The unknowns of the registered fields."""
+    return [s for cls in field_classes() for s in cls.symbols]
 
 
 def _real(v) -> bool:
@@ -233,11 +237,11 @@ class TimeStepOptions:
                 raise ValueError(f"TimeStepOptions.{name} = {values!r}: must be a dict "
                                  f"{{symbol: value}}, e.g. {example}")
             for sym, value in values.items():
-                if not (isinstance(sym, str) and sym in SYMBOLS) or not (
+                if not (isinstance(sym, str) and sym in _symbols()) or not (
                         _finite(value) and value > 0):
                     raise ValueError(f"TimeStepOptions.{name}[{sym!r}] = {value!r}: the "
-                                     "symbol must be one of T, phi, u, p, d and the value a "
-                                     "finite number > 0")
+                                     f"symbol must be one of {', '.join(_symbols())} and the "
+                                     "value a finite number > 0")
 
 
 @dataclass
@@ -247,7 +251,8 @@ class Scene:
     Attributes:
         mesh: ``ngsolve.Mesh`` with named boundaries.
         material: :class:`~ngcryo.parameters.Material`.
-        physics: active fields, a subset of ``PHYSICS``.
+        physics: active fields: names of registered fields (``PHYSICS``, the paper's four,
+            or any registered with ``ngcryo.physics.register_field``).
         end_time, dt: final time and (largest) time step [s]. For quasi-static mechanics the
             "time" is a load parameter.
         temperature: region regex -> prescribed temperature [K] (number, CF or ``f(t)``).
@@ -256,8 +261,8 @@ class Scene:
         initial: initial values of ``T``, ``phi``, ``d`` (number or CoefficientFunction);
             defaults: T = T_m, phi = 1, d = 0.
         output_times: times at which outputs are written (always hit exactly).
-        outputs: names of the output quantities (see ``OUTPUTS``).
-        groups: staggered grouping of fields; default the paper's (``PAPER_GROUPS``).
+        groups: staggered grouping of fields; default the paper's (``PAPER_GROUPS``), each
+            further field in a group of its own after them.
         T_reference: temperature used when the thermal field is inactive (default T_m).
         mechanics_formulation: ``"mixed"`` (u--p Taylor--Hood) or ``"displacement"``.
         history_energy: how the damage-driving psi_0 is evaluated in the mixed formulation:
@@ -268,11 +273,6 @@ class Scene:
         displacement_order: polynomial order of u.
         thermoelastic: include the thermo-elastic heating terms of the paper's heat equation.
         bounds_tol: how far phi and d may leave [0, 1] before a step counts as failed.
-        lazy: field -> {symbol: threshold}: re-solve that field's block only when one of
-            the listed symbols (read from other blocks) changed by more than its threshold
-            (max nodal change) since the block's last solve, e.g.
-            ``{"mechanics": {"T": 0.5, "phi": 0.02}}``. Output instants always solve
-            everything; default: solve every block in every step (the paper's scheme).
         compile: ``"auto"`` (default: ``"real"`` when the scene has more than
             ``AUTO_REAL_NDOF`` unknowns, where a run takes hours and the C++ build tens of
             seconds, else ``"fast"``), ``"fast"`` (NGSolve ``Compile()``), ``"real"`` (C++
@@ -302,7 +302,6 @@ class Scene:
     pins: Sequence[Pin] = ()
     initial: dict[str, Any] = field(default_factory=dict)
     output_times: Sequence[float] = ()
-    outputs: Sequence[str] = ()
     groups: Sequence[Sequence[str]] | None = None
     T_reference: float | None = None
     mechanics_formulation: str = "mixed"
@@ -310,7 +309,6 @@ class Scene:
     displacement_order: int = 2
     thermoelastic: bool = False
     bounds_tol: float = 0.05
-    lazy: dict[str, dict[str, float]] = field(default_factory=dict)
     compile: str = "auto"
     substep: float | None = None
     newton: NewtonOptions = field(default_factory=NewtonOptions)
@@ -326,7 +324,7 @@ class Scene:
         Every entry is checked for its type and range (wrong types, NaN, infinities and
         out-of-range values are refused with a message naming ``Scene.<entry>``), then
         against the mesh (boundary names, initial values at the vertices, orientation of
-        the elements) and against each other (groups, substep, outputs of active fields).
+        the elements) and against each other (groups, substep).
         """
         if not isinstance(self.material, Material):
             raise ValueError(f"Scene.material = {self.material!r}: must be a ngcryo Material")
@@ -349,17 +347,7 @@ class Scene:
             if not (_finite(t) and 0 <= t <= self.end_time * (1 + 1e-12)):
                 raise ValueError(f"Scene.output_times contains {t!r}: must lie in "
                                  f"[0, end_time = {self.end_time!r}]")
-        if not _is_list(self.outputs):
-            raise ValueError(f"Scene.outputs = {self.outputs!r}: must be a list of names "
-                             f"from {sorted(OUTPUTS)}")
-        for out in self.outputs:
-            if not isinstance(out, str) or out not in OUTPUTS:
-                raise ValueError(f"Scene.outputs contains {out!r}: allowed {sorted(OUTPUTS)}")
-            if OUTPUTS[out] not in physics:
-                raise ValueError(f"Scene.outputs contains {out!r}, which needs the inactive "
-                                 f"field {OUTPUTS[out]!r}; active: {list(physics)}")
         self._validate_options()
-        self._validate_lazy(physics)
         self._validate_groups()
         self._validate_newton_by_field(physics)
         self._validate_substep()
@@ -372,19 +360,23 @@ class Scene:
                              f"{list(physics)} exactly once")
 
     def _validate_physics(self) -> tuple:
+        names = _fields()
         if not _is_list(self.physics):
             raise ValueError(f"Scene.physics = {self.physics!r}: must be a non-empty list, a "
-                             f"subset of {list(PHYSICS)}")
+                             f"subset of {names}")
         physics = tuple(self.physics)
-        unknown = [p for p in physics if not isinstance(p, str) or p not in PHYSICS]
+        unknown = [p for p in physics if not isinstance(p, str) or p not in names]
         if unknown or not physics:
             raise ValueError(f"Scene.physics = {list(physics)!r}: must be a non-empty subset "
-                             f"of {list(PHYSICS)}")
+                             f"of {names}")
         twice = sorted({p for p in physics if physics.count(p) > 1})
         if twice:
             raise ValueError(f"Scene.physics = {list(physics)!r}: lists {twice} more than once")
-        if "damage" in physics and "mechanics" not in physics:
-            raise ValueError("Scene.physics: 'damage' needs 'mechanics' (its driving energy)")
+        for cls in field_classes():
+            missing = [r for r in cls.requires if cls.name in physics and r not in physics]
+            if missing:
+                raise ValueError(f"Scene.physics: {cls.name!r} needs "
+                                 + ", ".join(repr(r) for r in missing))
         return physics
 
     def _validate_options(self) -> None:
@@ -443,34 +435,20 @@ class Scene:
         return next((self.newton_by_field[f] for f in group if f in self.newton_by_field),
                     self.newton)
 
-    def _validate_lazy(self, physics) -> None:
-        if not isinstance(self.lazy, Mapping):
-            raise ValueError(f"Scene.lazy = {self.lazy!r}: must be a dict "
-                             "{field: {symbol: threshold}}")
-        for f, symbols in self.lazy.items():
-            if not isinstance(f, str) or f not in physics or not isinstance(symbols, Mapping):
-                raise ValueError(f"Scene.lazy[{f!r}]: must name an active field with a dict "
-                                 f"{{symbol: threshold}}; active (Scene.physics): "
-                                 f"{list(physics)}")
-            for sym, tol in symbols.items():
-                if not (isinstance(sym, str) and sym in SYMBOLS) or not (
-                        _real(tol) and tol >= 0):
-                    raise ValueError(f"Scene.lazy[{f!r}][{sym!r}] = {tol!r}: symbol must be one "
-                                     "of T, phi, u, p, d and the threshold a number >= 0")
-
     def _validate_groups(self) -> None:
         if self.groups is None:
             return
+        names = _fields()
         if not _is_list(self.groups):
             raise ValueError(f"Scene.groups = {self.groups!r}: must be None or a list of "
-                             f"lists of fields from {list(PHYSICS)}")
+                             f"lists of fields from {names}")
         for group in self.groups:
             if not _is_list(group):
                 raise ValueError(f"Scene.groups contains {group!r}: each group must be a list "
-                                 f"of fields from {list(PHYSICS)}")
+                                 f"of fields from {names}")
             for f in group:
-                if not isinstance(f, str) or f not in PHYSICS:
-                    raise ValueError(f"Scene.groups contains {f!r}: allowed {list(PHYSICS)}")
+                if not isinstance(f, str) or f not in names:
+                    raise ValueError(f"Scene.groups contains {f!r}: allowed {names}")
 
     def _validate_substep(self) -> None:
         h = self.substep
@@ -490,15 +468,16 @@ class Scene:
             raise ValueError(f"Scene.substep = {h!r}: end_time = {self.end_time!r} would need "
                              f"{self.end_time / h:.3g} substeps, more than {MAX_STEPS:.0e}")
         groups = self.resolved_groups()
-        if len(groups) < 2 or {"mechanics", "damage"} & set(groups[0]):
-            raise ValueError(f"Scene.substep = {h!r} needs a first group without mechanics "
-                             f"and damage followed by other groups; Scene.groups gives "
-                             f"{[list(g) for g in groups]}")
+        static = [cls.name for cls in field_classes() if not cls.transient]
+        if len(groups) < 2 or set(static) & set(groups[0]):
+            raise ValueError(f"Scene.substep = {h!r} needs a first group without the "
+                             f"quasi-static fields {static} followed by other groups; "
+                             f"Scene.groups gives {[list(g) for g in groups]}")
         top = self.time_step.substep_max
         if top is not None and not h <= top <= self.dt:
             raise ValueError(f"Scene.time_step.substep_max = {top!r}: must lie in "
                              f"[Scene.substep = {h!r}, dt = {self.dt!r}]")
-        first = {sym for sym, name in SYMBOL_FIELD.items() if name in groups[0]}
+        first = {sym for cls in field_classes() if cls.name in groups[0] for sym in cls.symbols}
         outside = sorted(set(tolerance) - first)
         if outside:
             raise ValueError(f"Scene.time_step.substep_tolerance = {dict(tolerance)!r}: "
@@ -605,7 +584,8 @@ class Scene:
                               "displacement")
 
     def _validate_initial(self, physics) -> None:
-        allowed = {"T": "thermal", "phi": "freezing", "d": "damage"}
+        allowed = {s: cls.name for cls in field_classes() for s in cls.initial_range}
+        ranges = {s: r for cls in field_classes() for s, r in cls.initial_range.items()}
         if not isinstance(self.initial, Mapping):
             raise ValueError(f"Scene.initial = {self.initial!r}: must be a dict with keys "
                              f"from {sorted(allowed)}")
@@ -615,10 +595,7 @@ class Scene:
             if allowed[key] not in physics:
                 raise ValueError(f"Scene.initial[{key!r}] given but {allowed[key]!r} is "
                                  f"inactive (not in Scene.physics = {list(physics)})")
-            if key == "T":
-                lo, hi = 0.0, math.inf
-            else:
-                lo, hi = 0.0, 1.0
+            lo, hi = ranges[key]
             values = _sample(value, self.mesh)
             if values is None:
                 raise ValueError(f"Scene.initial[{key!r}] = {value!r}: must be a number or a "
@@ -631,8 +608,12 @@ class Scene:
     def resolved_groups(self) -> list[list[str]]:
         """The staggered grouping restricted to the active fields, empty groups dropped."""
         physics = tuple(self.physics)
-        groups = self.groups if self.groups is not None else PAPER_GROUPS
-        out = [[f for f in g if f in physics] for g in groups]
+        if self.groups is not None:
+            out = [[f for f in g if f in physics] for g in self.groups]
+        else:
+            out = [[f for f in g if f in physics] for g in PAPER_GROUPS]
+            grouped = {f for g in PAPER_GROUPS for f in g}
+            out += [[f] for f in physics if f not in grouped]
         return [g for g in out if g]
 
 

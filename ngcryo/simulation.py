@@ -29,17 +29,12 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-from ngsolve import (VERTEX, CoefficientFunction, Det, Grad, GridFunction, Id, Integrate,
-                     NodeId, Parameter, TaskManager, ds)
-from ngsolve.comp import IntegrationRuleSpace
+from ngsolve import VERTEX, CoefficientFunction, NodeId, Parameter, TaskManager
 
 from .diagnostics import stop_message
 from .errors import BoundsError, ConvergenceError, SimulationError
+from .physics import field_classes
 from .physics.base import Context
-from .physics.damage import DamageField
-from .physics.freezing import FreezingField
-from .physics.mechanics import MechanicsField
-from .physics.thermal import ThermalField
 from .scene import AUTO_REAL_NDOF, Scene
 from .solvers.block import Block, DirichletBC
 from .solvers.staggered import StaggeredScheme, StepReport
@@ -81,8 +76,10 @@ class Simulation:
             extras["T_reference"] = scene.T_reference
         self.ctx = Context(mesh, scene.material, self.dt, self.time,
                            frozenset(scene.physics), extras)
-        self.fields = self._make_fields()
-        self.ctx.extras["fields"] = self.fields
+        self.fields = {cls.name: cls.from_scene(scene) for cls in field_classes()
+                       if cls.name in scene.physics}
+        for f in self.fields.values():
+            f.bind(self.fields)
         self.store = FieldStore(mesh, self.fields, self.ctx)
         groups = scene.resolved_groups()
         self.substepper = None
@@ -90,16 +87,15 @@ class Simulation:
             self.substepper = Substepper(
                 self.store, self.ctx, scene.substep, scene.dt, scene.time_step,
                 [sym for f in groups[0] for sym in self.fields[f].symbols],
-                sample="damage" in self.fields)
-        bcs = self._dirichlet_bcs()
-        fixed = self._pinned_dofs()
+                sample=any(f.samples_substeps for f in self.fields.values()))
+        bcs = [bc for f in self.fields.values() for bc in f.dirichlet_bcs(scene)]
+        fixed = {}
+        for f in self.fields.values():
+            fixed.update(f.fixed_dofs(scene, self.store.spaces, mesh))
         self.compile = _compile_mode(scene.compile, self.store)
         self.ctx.extras["compile"] = self.compile  # (also of the damage history's psi_0)
         self.blocks = [Block([self.fields[f] for f in group], self.store, self.ctx, bcs, fixed,
-                             scene.newton_options(group), compile=self.compile,
-                             lazy={s: tol for f in group
-                                   for s, tol in scene.lazy.get(f, {}).items()
-                                   if s in self.store.gf})
+                             scene.newton_options(group), compile=self.compile)
                        for group in groups]
         self.scheme = StaggeredScheme(self.blocks, self.store, scene.staggered)
         # NGSolve's TaskManager costs ~30 ms per entry: worth it only for large blocks
@@ -111,47 +107,9 @@ class Simulation:
         self.t = 0.0
         self.step_count = 0
         self.history: list[StepInfo] = []
-        self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see _inverted
         self.initialised = False  # initial conditions set (by initialise() or a checkpoint)
 
     # -- construction --------------------------------------------------------------------
-    def _make_fields(self) -> dict:
-        s = self.scene
-        fields = {}
-        if "thermal" in s.physics:
-            fields["thermal"] = ThermalField(dirichlet="|".join(s.temperature),
-                                             thermoelastic=s.thermoelastic)
-        if "freezing" in s.physics:
-            fields["freezing"] = FreezingField()
-        if "mechanics" in s.physics:
-            dim = self.mesh.dim
-            regions = ["|".join(bc.region for bc in s.displacement if bc.component == k)
-                       for k in range(dim)]
-            fields["mechanics"] = MechanicsField(dim, s.displacement_order,
-                                                 s.mechanics_formulation, tuple(regions),
-                                                 history_energy=s.history_energy)
-        if "damage" in s.physics:
-            fields["damage"] = DamageField(history_order=2 * s.displacement_order)
-        return fields
-
-    def _dirichlet_bcs(self) -> list[DirichletBC]:
-        s = self.scene
-        bcs = [DirichletBC("T", region, value) for region, value in s.temperature.items()]
-        bcs += [DirichletBC("u", bc.region, bc.value, bc.component) for bc in s.displacement]
-        return bcs
-
-    def _pinned_dofs(self) -> dict:
-        if not self.scene.pins:
-            return {}
-        V = self.store.spaces["u"]
-        pts = np.array([v.point for v in self.mesh.vertices])
-        dofs = []
-        for pin in self.scene.pins:
-            vnr = int(np.argmin(np.sum((pts - np.array(pin.point)) ** 2, axis=1)))
-            comp_dofs = V.GetDofNrs(NodeId(VERTEX, vnr))
-            dofs += [comp_dofs[c] for c in pin.components]
-        return {"u": dofs}
-
     def _attach_step_predictor(self) -> StepPredictor:
         """The step predictor (``time_step.step_predictor``) of the quasi-static blocks that
         solve mechanics, attached to them."""
@@ -170,11 +128,11 @@ class Simulation:
 
     # -- lifecycle -----------------------------------------------------------------------
     def initialise(self) -> None:
-        """Set initial conditions (defaults T = T_m, phi = 1, d = 0) and t = 0."""
+        """Set initial conditions (``Scene.initial``, else each field's defaults, e.g.
+        T = T_m, phi = 1, d = 0) and t = 0."""
         s = self.scene
-        defaults = {"T": s.material.thermal.T_m, "phi": 1.0, "d": 0.0}
-        for sym, default in defaults.items():
-            if sym in self.store.gf:
+        for f in self.fields.values():
+            for sym, default in f.initial_values(self.ctx).items():
                 value = s.initial.get(sym, default)
                 # nodal interpolation: Set()'s local L2 projection over/undershoots a steep
                 # initial profile (phi_i of Case I on a coarse mesh: -0.16 .. 1.04)
@@ -186,7 +144,7 @@ class Simulation:
                 block.gf.vec.FV().NumPy()[:] = np.where(
                     np.array(list(block.freedofs), dtype=bool), block.gf.vec.FV().NumPy(),
                     target)
-                if "u" not in block.symbols:  # displacements are lifted by Newton instead
+                if not any(f.lifts_dirichlet for f in block.fields):  # else Newton lifts
                     block.unload()
         self.store.accept()
         self.t = 0.0
@@ -223,8 +181,7 @@ class Simulation:
             block_wall0 = {b.name: b.wall for b in self.blocks}
             while True:
                 try:
-                    lands = next_target - (self.t + step_dt) <= 1e-9 * step_dt
-                    report = self.try_step(step_dt, force=lands)
+                    report = self.try_step(step_dt)
                     change = control.change_ratio(
                         self.store, None if self.substepper is None
                         else self.substepper.step_start)
@@ -266,15 +223,14 @@ class Simulation:
                 callback(self, info)
         return self.history
 
-    def try_step(self, dt: float, force: bool = False) -> StepReport:
-        """Solve the step (t, t + dt) without accepting it (:meth:`undo` takes it back);
-        ``force`` solves lazy blocks too (output instants)."""
+    def try_step(self, dt: float) -> StepReport:
+        """Solve the step (t, t + dt) without accepting it (:meth:`undo` takes it back)."""
         if self._threaded:
             with TaskManager():
-                return self._solve_step(dt, force)
-        return self._solve_step(dt, force)
+                return self._solve_step(dt)
+        return self._solve_step(dt)
 
-    def _solve_step(self, dt: float, force: bool) -> StepReport:
+    def _solve_step(self, dt: float) -> StepReport:
         t_end = self.t + dt
         # modified Newton across steps: a block keeps its last factorization while its steps
         # decrease the residual (mechanics: 71 % fewer factorizations for 17 % more
@@ -285,7 +241,7 @@ class Simulation:
             sub = self.substepper.advance(self.t, t_end, sample=self.step_count > 0)
         self.dt.Set(dt)
         self.time.Set(t_end)
-        report = self.scheme.solve_step(t_end, force, start=0 if sub is None else 1)
+        report = self.scheme.solve_step(t_end, start=0 if sub is None else 1)
         if sub is not None:
             name = self.blocks[0].name
             iterations, factorizations, count = sub
@@ -302,16 +258,17 @@ class Simulation:
             self.substepper.undo()
         self.store.restore()
         for block in self.blocks:
-            block.forget_inputs()
             block.refresh_tangent()  # the kept tangent may be of a diverged iterate
         for f in self.fields.values():
             f.restore_step()
 
     def check_bounds(self, symbols=None) -> None:
-        """BoundsError (a ConvergenceError: the step is cut) on a non-finite unknown, phi or
-        d beyond ``scene.bounds_tol`` of [0, 1], det F <= 0 at an integration point (after a
-        mechanics solve), or a non-finite history H (full steps). The error carries the
-        residual history of the block that produced the field."""
+        """BoundsError (a ConvergenceError: the step is cut) on a non-finite unknown, a
+        bounded unknown (``Field.bounds``: phi, d in [0, 1]) beyond ``scene.bounds_tol``, or
+        a field's own test (``Field.check``: det F <= 0 at an integration point after a
+        mechanics solve, a non-finite history H at full steps). ``symbols``: those of a
+        substep (default all, a full step). The error carries the residual history of the
+        block that produced the field."""
         tol = self.scene.bounds_tol
         checked = list(symbols or self.store.gf)
         for sym in checked:
@@ -326,46 +283,22 @@ class Simulation:
                     raise self._bounds_error(sym, f"{sym} left [{bounds[0]:g}, {bounds[1]:g}] "
                                              f"beyond bounds_tol = {tol}: min {lo:.4g}, "
                                              f"max {hi:.4g}")
-        if "u" in checked:
-            bad, total, lowest = self._inverted()
-            if bad:
-                raise self._bounds_error("u", f"u: det(I + grad u) <= 0 at {bad} of {total} "
-                                         f"integration points (min {lowest:.3g}): inverted "
-                                         "elements")
-        if symbols is None and "damage" in self.fields:
-            h = self.fields["damage"].history.vec.FV().NumPy()
-            if not np.all(np.isfinite(h)):
-                raise self._bounds_error("H", f"the damage history H has "
-                                         f"{int(np.sum(~np.isfinite(h)))} non-finite values "
-                                         f"of {h.size} (integration points)")
+        for f in self.fields.values():
+            if set(f.symbols) & set(checked):
+                failed = f.check(self.store, symbols is None)
+                if failed is not None:
+                    label, message, blamed = failed
+                    raise self._bounds_error(label, message, blamed)
 
-    def _bounds_error(self, sym: str, message: str) -> BoundsError:
-        """BoundsError for ``sym``, naming and carrying the residuals of its block (H: the
-        mechanics block, whose state defines it)."""
-        owner = "u" if sym == "H" else sym
+    def _bounds_error(self, sym: str, message: str, blamed: str | None = None) -> BoundsError:
+        """BoundsError for ``sym``, naming and carrying the residuals of the block that
+        solves ``blamed`` (default ``sym``)."""
+        owner = blamed or sym
         block = next((b for b in self.blocks if owner in b.symbols), None)
         if block is None:
             return BoundsError(f"bounds: {message}", sym)
         return BoundsError(f"bounds ({block.name}): {message}", sym,
                            block.last_report.residuals)
-
-    def _inverted(self) -> tuple[int, int, float]:
-        """(integration points with det F <= 0 or NaN, points, smallest det F).
-
-        det F = det(I + grad u) is interpolated on the damage history's
-        IntegrationRuleSpace (order 2 x displacement order), or on one of that order
-        without damage."""
-        if self._det_F is None:
-            space = (self.fields["damage"].history.space if "damage" in self.fields else
-                     IntegrationRuleSpace(self.mesh, order=2 * self.scene.displacement_order))
-            J = Det(Id(self.mesh.dim) + Grad(self.store.gf["u"]))
-            self._det_F = (GridFunction(space), J.Compile())
-        work, J = self._det_F
-        work.Interpolate(J)
-        values = work.vec.FV().NumPy()
-        bad = ~(values > 0.0)  # NaN counts as inverted
-        finite = values[np.isfinite(values)]
-        return int(np.sum(bad)), values.size, float(np.min(finite, initial=np.inf))
 
     # -- quantities ----------------------------------------------------------------------
     def refresh_tangents(self) -> None:
@@ -378,24 +311,22 @@ class Simulation:
             block.refresh_tangent()
 
     def quantity(self, name: str):
-        """Coefficient function of an output quantity (see ``scene.OUTPUTS``)."""
-        from .scene import OUTPUTS
-
-        if name not in OUTPUTS:
-            raise ValueError(f"quantity {name!r}: allowed {sorted(OUTPUTS)}")
-        if OUTPUTS[name] not in self.fields:
-            raise ValueError(f"quantity {name!r} needs the inactive field {OUTPUTS[name]!r}")
+        """Coefficient function of an output quantity: an unknown (``T``, ``phi``, ``u``,
+        ``p``, ``d``) or a field's derived quantity (``Field.quantities``: ``P``,
+        ``psi_el``, ``H``)."""
         if name in self.store.gf:
             return self.store.gf[name]
-        state = self.store.state()
-        mech = self.fields["mechanics"]
-        if name == "P":
-            return mech.first_piola(state, self.ctx)
-        if name == "psi_el":
-            return mech.stored_energy(state, self.ctx)
-        if name == "H":
-            return self.fields["damage"].history
-        raise ValueError(name)
+        for cls in field_classes():
+            if name in cls.symbols or name in cls.quantities:
+                f = self.fields.get(cls.name)
+                if f is None:
+                    raise ValueError(f"quantity {name!r} needs the inactive field "
+                                     f"{cls.name!r}")
+                if name not in f.quantities:
+                    raise ValueError(f"quantity {name!r} is not solved in this scene")
+                return f.quantity(name, self.store.state(), self.ctx)
+        allowed = sorted(q for cls in field_classes() for q in (*cls.symbols, *cls.quantities))
+        raise ValueError(f"quantity {name!r}: allowed {allowed}")
 
     def reaction_force(self, region: str, component: int) -> float:
         """Resultant of the traction on ``region`` in ``component`` [N/m in 2D, N in 3D].
@@ -413,13 +344,6 @@ class Simulation:
         vertices = {v.nr for el in self.mesh.Boundaries(region).Elements() for v in el.vertices}
         dofs = [V.GetDofNrs(NodeId(VERTEX, v))[component] for v in vertices]
         return float(np.sum(r.FV().NumPy()[rg][dofs]))
-
-    def boundary_mean(self, name: str, region: str):
-        """Mean of a scalar quantity over a boundary region."""
-        cf = self.quantity(name)
-        bnd = self.mesh.Boundaries(region)
-        return Integrate(cf * ds(definedon=bnd), self.mesh) / Integrate(
-            1.0 * ds(definedon=bnd), self.mesh)
 
 
 def _compile_mode(mode: str, store) -> str:

@@ -1,35 +1,18 @@
 """The unknowns of a simulation: one GridFunction per symbol, current and previous step.
 
 This is the only place where fields meet: a block reads every symbol it does not solve from
-here, and writes its own back after solving (``ngcryo.solvers.block``).
+here, and writes its own back after solving (``ngcryo.solvers.block``). A symbol of a field
+that is not in the scene reads as that field's stand-in (``Field.inactive_value``).
 """
 
 from __future__ import annotations
 
-from ngsolve import CoefficientFunction, GridFunction, Grad, Parameter
+from ngsolve import GridFunction, Grad, Parameter
 
+from .physics import field_classes
 from .physics.base import Context, State, TwoStepState
 
-__all__ = ["FieldStore", "inactive_value", "SYMBOL_FIELD"]
-
-#: which field owns which symbol
-SYMBOL_FIELD = {"T": "thermal", "phi": "freezing", "u": "mechanics", "p": "mechanics",
-                "d": "damage"}
-
-
-def inactive_value(symbol: str, ctx: Context):
-    """Stand-in for a symbol whose field is not in the scene.
-
-    Temperature: ``T_reference`` (default T_m, so no thermal strain); phi = 1 (unfrozen, no
-    transformation strain); d = 0 (intact); u = 0; p = 0.
-    """
-    if symbol == "T":
-        return CoefficientFunction(ctx.extras.get("T_reference", ctx.material.thermal.T_m))
-    if symbol == "phi":
-        return CoefficientFunction(1.0)
-    if symbol == "u":
-        return CoefficientFunction((0.0,) * ctx.mesh.dim)
-    return CoefficientFunction(0.0)
+__all__ = ["FieldStore"]
 
 
 class FieldStore:
@@ -47,6 +30,8 @@ class FieldStore:
         self.gf_old = {s: GridFunction(V, name=s + "_old") for s, V in self.spaces.items()}
         self.gf_before_old = {}  # the level before gf_old, of two-step symbols (BDF2)
         self.two_step = None  # (c_now, c_before) Parameters of TwoStepState, when enabled
+        #: every registered symbol and the class of its field (stand-ins of inactive ones)
+        self._classes = {s: cls for cls in field_classes() for s in cls.symbols}
 
     def enable_two_step(self, symbols) -> None:
         """Give ``symbols`` a second old level (``gf_before_old``): their old state becomes a
@@ -63,20 +48,25 @@ class FieldStore:
     def _value(self, symbol: str, level):
         if symbol in self.gf:
             return level[symbol]
-        return inactive_value(symbol, self.ctx)
+        return self._classes[symbol].inactive_value(symbol, self.ctx)
 
-    def state(self, trials: dict | None = None, old: bool = False) -> State:
+    def state(self, trials: dict | None = None, old: bool = False, field=None) -> State:
         """State with ``trials`` (symbol -> trial function) replacing those GridFunctions;
-        ``old``: of the previous time level (two levels combined for two-step symbols)."""
+        ``old``: of the previous time level (two levels combined for two-step symbols);
+        ``field``: only the symbols that field has and declares it reads (``Field.reads``),
+        else every registered symbol."""
+        symbols = (tuple(self._classes) if field is None else
+                   [s for s in self._classes if s in type(field).symbols or s in field.reads])
         if old and self.two_step is not None:
             before = {**self.gf_old, **self.gf_before_old}
-            return TwoStepState(self._level(self.gf_old), self._level(before), *self.two_step)
-        return self._level(self.gf_old if old else self.gf, trials or {})
+            return TwoStepState(self._level(self.gf_old, symbols),
+                                self._level(before, symbols), *self.two_step)
+        return self._level(self.gf_old if old else self.gf, symbols, trials or {})
 
-    def _level(self, level: dict, trials: dict | None = None) -> State:
+    def _level(self, level: dict, symbols, trials: dict | None = None) -> State:
         trials = trials or {}
         values, grads = {}, {}
-        for s in SYMBOL_FIELD:
+        for s in symbols:
             v = trials.get(s, self._value(s, level))
             values[s] = v
             grads[s] = Grad(v) if (s in trials or s in self.gf) else None

@@ -220,7 +220,7 @@ class Substepper:
                 self.predict(h_try, h_prev, h_prev2 if ts.predictor_order == 2 else None)
             err = None
             try:
-                rep = block.solve(tau + h_try, first_pass=True, force=True)
+                rep = block.solve(tau + h_try, first_pass=True)
                 iterations += rep.iterations  # (also of a substep redone for its error)
                 factorizations += rep.factorizations
                 self.check(symbols)

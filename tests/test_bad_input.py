@@ -105,13 +105,7 @@ CASES = [
     ("displacement region", lambda: _simulate(
         physics=["mechanics"], displacement=[nc.DisplacementBC("Top", 1, 0.1)]),
      [r"Scene\.displacement\[0\]\.region = 'Top'"] + [repr(n) for n in MESH_NAMES]),
-    # outputs and times
-    ("output of inactive field", lambda: _simulate(outputs=["P"]),
-     [r"Scene\.outputs contains 'P'", r"inactive field 'mechanics'"]),
-    ("output of inactive damage", lambda: _simulate(physics=["mechanics"], outputs=["d"]),
-     [r"'d'", r"inactive field 'damage'"]),
-    ("unknown output", lambda: _simulate(outputs=["stress"]),
-     [r"Scene\.outputs contains 'stress'"]),
+    # output times
     ("output time > end", lambda: _simulate(output_times=[0.5, 2.0]),
      [r"Scene\.output_times contains 2\.0", r"end_time = 1\.0"]),
     ("output time < 0", lambda: _simulate(output_times=[-0.5]),

@@ -37,7 +37,7 @@ from ngcryo.parameters import (
     Material,
     ThermalParameters,
 )
-from ngcryo.scene import OUTPUTS, PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
+from ngcryo.scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
 from ngcryo.solvers.newton import NewtonOptions
 from ngcryo.solvers.staggered import StaggeredOptions
 
@@ -347,8 +347,6 @@ SCENE_FIELDS = {
         SYMBOLS, st.one_of(ANY, st.floats(-0.5, 300.0), st.just(CoefficientFunction(0.5)),
                            st.just(0.5 + x), st.just(CoefficientFunction((0.0, 1.0)))),
         max_size=3)),
-    "outputs": st.one_of(ANY, st.lists(st.one_of(st.sampled_from(sorted(OUTPUTS)), ANY,
-                                                 st.just([1])), max_size=3)),
     "physics": st.one_of(ANY, st.lists(NAMES, max_size=5), st.just("thermal")),
     "groups": st.one_of(ANY, st.lists(st.one_of(st.lists(NAMES, max_size=3), ANY,
                                                 st.just("thermal")), max_size=3)),
@@ -357,10 +355,6 @@ SCENE_FIELDS = {
     "displacement_order": st.one_of(ANY, st.integers(-1, 4)),
     "thermoelastic": ANY,
     "bounds_tol": st.one_of(ANY, st.floats(-0.5, 1.5)),
-    "lazy": st.one_of(ANY, st.dictionaries(
-        st.one_of(NAMES, st.just("thermal")),
-        st.one_of(ANY, st.dictionaries(SYMBOLS, st.one_of(ANY, SMALL_POS), max_size=2)),
-        max_size=2)),
     "compile": st.one_of(ANY, st.sampled_from(["none", "fast", "real", "slow"])),
     "substep": st.one_of(ANY, st.floats(-0.5, 1.5)),
     "newton": st.one_of(ANY, st.just(NewtonOptions()), st.just(StaggeredOptions())),

@@ -85,17 +85,79 @@ class Context:
 
 
 class Field:
-    """Base class of a physics field.
+    """Base class of a physics field: everything ngcryo knows about one field.
 
-    Subclasses set ``name``, ``symbols`` and implement :meth:`spaces`, and either
-    :meth:`energy` / :meth:`energy_terms` (preferred) or :meth:`residual_terms`.
+    Subclasses set ``name`` and ``symbols`` and implement :meth:`spaces`, and either
+    :meth:`energy` / :meth:`energy_terms` (preferred) or :meth:`residual_terms`. The class
+    attributes and class methods below describe the field to the scene (validation), the
+    store (stand-ins of an inactive field) and the simulation (initial values, boundary
+    data, checks, output quantities); a field registered with
+    :func:`ngcryo.physics.register_field` is then usable in a :class:`~ngcryo.scene.Scene`
+    by its ``name``.
     """
 
     name: str = ""
+    #: the unknowns (all the field can have; an instance may solve fewer, e.g. no p in the
+    #: displacement formulation)
     symbols: tuple[str, ...] = ()
     #: symbol -> (lower, upper) of a bounded unknown: predictors clip to it, and a step that
     #: leaves it by more than ``Scene.bounds_tol`` fails
     bounds: dict[str, tuple[float, float]] = {}
+    #: symbol -> allowed range of its ``Scene.initial`` value
+    initial_range: dict[str, tuple[float, float]] = {}
+    #: symbols of other fields that the forms read (an inactive field's stand-in if absent)
+    reads: tuple[str, ...] = ()
+    #: other fields whose constitutive pieces this field uses (see :meth:`bind`)
+    couples: tuple[str, ...] = ()
+    #: fields that must be active with this one
+    requires: tuple[str, ...] = ()
+    #: whether the field has a time derivative (may be substepped); False: quasi-static
+    transient: bool = True
+    #: derived output quantities (besides the symbols), see :meth:`quantity`
+    quantities: tuple[str, ...] = ()
+    #: boundary values are reached by Newton's first iteration rather than set at t = 0
+    lifts_dirichlet: bool = False
+    #: the field takes states inside a step, at the substep ends of the substepped block
+    #: (``TimeStepOptions.sample_history``, ``ctx.extras["history_samples"]``)
+    samples_substeps: bool = False
+    #: the active fields of ``couples``, by name (set by :meth:`bind`)
+    partners: dict = {}
+
+    @classmethod
+    def from_scene(cls, scene) -> "Field":
+        """The field with the options of ``scene``."""
+        return cls()
+
+    @classmethod
+    def inactive_value(cls, symbol: str, ctx: "Context"):
+        """Stand-in of ``symbol`` in the forms of other fields when this field is not in
+        the scene (default 0)."""
+        return CoefficientFunction(0.0)
+
+    def bind(self, fields: dict) -> None:
+        """Keep the active fields named in ``couples`` (``self.partners``)."""
+        self.partners = {name: fields[name] for name in self.couples if name in fields}
+
+    def initial_values(self, ctx: "Context") -> dict:
+        """symbol -> default initial value (number or CF); ``Scene.initial`` overrides."""
+        return {}
+
+    def dirichlet_bcs(self, scene) -> list:
+        """The :class:`~ngcryo.solvers.block.DirichletBC` of this field in ``scene``."""
+        return []
+
+    def fixed_dofs(self, scene, spaces: dict, mesh) -> dict:
+        """symbol -> dofs held fixed besides the Dirichlet ones (e.g. pins)."""
+        return {}
+
+    def check(self, store, full: bool):
+        """Field-specific test of an accepted iterate: None, or (label, message, symbol of
+        the block to blame); ``full``: at the end of a whole step (not a substep)."""
+        return None
+
+    def quantity(self, name: str, state: "State", ctx: "Context"):
+        """Coefficient function of the derived quantity ``name`` (in ``quantities``)."""
+        raise ValueError(f"field {self.name!r} has no quantity {name!r}")
 
     def spaces(self, mesh) -> dict[str, FESpace]:
         """One finite-element space per symbol, with this field's Dirichlet regions."""
@@ -140,6 +202,14 @@ class Field:
 
     def after_solve(self, store, ctx: Context) -> None:
         """Hook run after the block containing this field was solved."""
+
+    def state_dict(self) -> dict:
+        """The field's own state that decides later steps besides its unknowns (arrays
+        under names unique among the fields, and JSON values); a checkpoint stores it."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` (``state`` may hold other fields' arrays too)."""
 
     def accept_step(self) -> None:
         """Hook run when a time step is accepted (internal state of the field)."""

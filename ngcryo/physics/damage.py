@@ -17,7 +17,7 @@ damage at the start of the time step; the projection is reported (``last_project
 from __future__ import annotations
 
 import numpy as np
-from ngsolve import H1, GridFunction, dx
+from ngsolve import H1, CoefficientFunction, GridFunction, dx
 from ngsolve.comp import IntegrationRuleSpace
 
 from ..compiling import compiled
@@ -33,6 +33,13 @@ class DamageField(Field):
     name = "damage"
     symbols = ("d",)
     bounds = {"d": (0.0, 1.0)}
+    initial_range = {"d": (0.0, 1.0)}
+    reads = ("T", "phi", "u", "p")
+    couples = ("mechanics",)  # psi_0, the energy that drives damage (of T, phi, u, p)
+    requires = ("mechanics",)
+    transient = False
+    quantities = ("H",)
+    samples_substeps = True
 
     def __init__(self, order: int = 1, history_order: int = 2):
         self.order = order
@@ -41,6 +48,32 @@ class DamageField(Field):
         self.history_old = None
         self.last_projection = 0.0
         self.psi0 = None
+
+    @classmethod
+    def from_scene(cls, scene) -> "DamageField":
+        return cls(history_order=2 * scene.displacement_order)
+
+    @classmethod
+    def inactive_value(cls, symbol: str, ctx: Context):
+        """d = 0: intact."""
+        return CoefficientFunction(0.0)
+
+    def initial_values(self, ctx: Context) -> dict:
+        return {"d": 0.0}
+
+    def check(self, store, full: bool):
+        """A non-finite history H (e.g. ln J of an inverted element), at full steps; it is
+        blamed on the mechanics block, whose state defines it."""
+        h = self.history.vec.FV().NumPy()
+        if not full or np.all(np.isfinite(h)):
+            return None
+        return ("H", f"the damage history H has {int(np.sum(~np.isfinite(h)))} non-finite "
+                f"values of {h.size} (integration points)", "u")
+
+    def quantity(self, name: str, state: State, ctx: Context):
+        if name == "H":
+            return self.history
+        return super().quantity(name, state, ctx)
 
     def spaces(self, mesh):
         self._irs = IntegrationRuleSpace(mesh, order=self.history_order)
@@ -62,11 +95,12 @@ class DamageField(Field):
         if H did not grow. psi_0 is compiled like the forms (``ctx.extras["compile"]``:
         C++ above ``AUTO_REAL_NDOF`` unknowns, where its evaluation at every quadrature
         point and history sample is a large part of the damage block's cost)."""
-        if "mechanics" not in ctx.active:
+        mechanics = self.partners.get("mechanics")
+        if mechanics is None:
             return False
         if self.psi0 is None:
-            self.psi0 = compiled(ctx.extras["fields"]["mechanics"].undegraded_energy(
-                store.state(), ctx), ctx.extras.get("compile", "fast"))
+            self.psi0 = compiled(mechanics.undegraded_energy(store.state(field=self), ctx),
+                                 ctx.extras.get("compile", "fast"))
         return self.update_history(self.psi0, store,
                                    ctx.extras.get("history_samples")) > 0.0
 
@@ -103,6 +137,20 @@ class DamageField(Field):
         growth = float(np.max(new - self.history.vec.FV().NumPy())) if new.size else 0.0
         self.history.vec.FV().NumPy()[:] = new
         return growth
+
+    def state_dict(self) -> dict:
+        return {"H": self.history.vec.FV().NumPy().copy(),
+                "H_old": self.history_old.vec.FV().NumPy().copy(),
+                "last_projection": float(self.last_projection)}
+
+    def load_state_dict(self, state: dict) -> None:
+        for gf, key in ((self.history, "H"), (self.history_old, "H_old")):
+            values = gf.vec.FV().NumPy()
+            if values.shape != state[key].shape:
+                raise ValueError(f"checkpoint: {key} has {state[key].size} values, this "
+                                 f"scene {values.size}")
+            values[:] = state[key]
+        self.last_projection = float(state["last_projection"])
 
     def accept_step(self) -> None:
         self.accept_history()

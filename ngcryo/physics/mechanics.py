@@ -16,7 +16,10 @@ Everything is written for dim = 2 (plane strain) or 3; see ``constitutive``.
 
 from __future__ import annotations
 
-from ngsolve import H1, CoefficientFunction, Det, Id, VectorH1, log
+import numpy as np
+from ngsolve import (VERTEX, H1, CoefficientFunction, Det, GridFunction, Grad, Id, NodeId,
+                     VectorH1, log)
+from ngsolve.comp import IntegrationRuleSpace
 
 from ..constitutive import (degradation, degraded_energy, elastic_energy,
                             expansion_coefficient, pressure_history_energy,
@@ -46,6 +49,11 @@ class MechanicsField(Field):
     """
 
     name = "mechanics"
+    symbols = ("u", "p")
+    reads = ("T", "phi", "d")
+    transient = False
+    quantities = ("P", "psi_el")
+    lifts_dirichlet = True
 
     def __init__(self, dim: int = 2, order: int = 2, formulation: str = "mixed",
                  dirichlet: tuple[str, ...] | None = None, history_energy: str = "pressure"):
@@ -64,6 +72,65 @@ class MechanicsField(Field):
         self.formulation = formulation
         self.dirichlet = tuple(dirichlet) if dirichlet else ("",) * dim
         self.symbols = ("u", "p") if formulation == "mixed" else ("u",)
+        self._det_F = None  # (GridFunction on an IntegrationRuleSpace, det F), see check
+
+    @classmethod
+    def from_scene(cls, scene) -> "MechanicsField":
+        dim = scene.mesh.dim
+        regions = ["|".join(bc.region for bc in scene.displacement if bc.component == k)
+                   for k in range(dim)]
+        return cls(dim, scene.displacement_order, scene.mechanics_formulation, tuple(regions),
+                   history_energy=scene.history_energy)
+
+    @classmethod
+    def inactive_value(cls, symbol: str, ctx: Context):
+        """u = 0, p = 0."""
+        if symbol == "u":
+            return CoefficientFunction((0.0,) * ctx.mesh.dim)
+        return CoefficientFunction(0.0)
+
+    def dirichlet_bcs(self, scene) -> list:
+        from ..solvers.block import DirichletBC
+
+        return [DirichletBC("u", bc.region, bc.value, bc.component) for bc in scene.displacement]
+
+    def fixed_dofs(self, scene, spaces: dict, mesh) -> dict:
+        """The pinned displacement components (``Scene.pins``) at the nearest vertices."""
+        if not scene.pins:
+            return {}
+        V = spaces["u"]
+        pts = np.array([v.point for v in mesh.vertices])
+        dofs = []
+        for pin in scene.pins:
+            vnr = int(np.argmin(np.sum((pts - np.array(pin.point)) ** 2, axis=1)))
+            comp_dofs = V.GetDofNrs(NodeId(VERTEX, vnr))
+            dofs += [comp_dofs[c] for c in pin.components]
+        return {"u": dofs}
+
+    def check(self, store, full: bool):
+        """Inverted elements: det F = det(I + grad u) <= 0 (or NaN) at an integration point
+        of the rule of order 2 x the displacement order (the damage history's points)."""
+        if self._det_F is None:
+            space = IntegrationRuleSpace(store.mesh, order=2 * self.order)
+            J = Det(Id(self.dim) + Grad(store.gf["u"]))
+            self._det_F = (GridFunction(space), J.Compile())
+        work, J = self._det_F
+        work.Interpolate(J)
+        values = work.vec.FV().NumPy()
+        bad = int(np.sum(~(values > 0.0)))  # NaN counts as inverted
+        if not bad:
+            return None
+        lowest = float(np.min(values[np.isfinite(values)], initial=np.inf))
+        return ("u", f"u: det(I + grad u) <= 0 at {bad} of {values.size} integration points "
+                f"(min {lowest:.3g}): inverted elements", "u")
+
+    def quantity(self, name: str, state: State, ctx: Context):
+        """``P``: first Piola--Kirchhoff stress; ``psi_el``: the stored energy."""
+        if name == "P":
+            return self.first_piola(state, ctx)
+        if name == "psi_el":
+            return self.stored_energy(state, ctx)
+        return super().quantity(name, state, ctx)
 
     def spaces(self, mesh):
         names = ("dirichletx", "dirichlety", "dirichletz")
@@ -114,7 +181,9 @@ class MechanicsField(Field):
         * displacement neo-Hooke:  g_d K/2 (ln J - 3 ln lambda)^2;
         * linear model: the full energy.
 
-        Exact, and about 4x cheaper in the (T, phi) block than differentiating psi_el.
+        Exact, and about 4x cheaper in the (T, phi) block than differentiating psi_el;
+        tests/test_phase_energy.py checks that its phi- and T-derivatives equal those of
+        :meth:`stored_energy` to round-off.
         """
         el = ctx.material.elastic
         if el.model == "linear":

@@ -2,8 +2,8 @@
 
     C_v dT/dt = K_R lap T - T ds/dt,   s = L/T_m p(phi) [+ thermo-elastic part]
 
-There is no potential for this equation, so the field gives its backward-Euler residual
-directly and NGSolve linearizes it (``AssembleLinearization``).
+There is no potential for this equation, so the field gives the residual of an implicit
+step of length ``dt`` directly and NGSolve linearizes it (``AssembleLinearization``).
 
 Discretization of the latent term: T (s(phi) - s(phi_old)) / dt, i.e. the latent power
 T L/T_m p'(phi) phi_dot in the discrete chain-rule form (p(phi) - p(phi_old)) / dt. It is
@@ -29,7 +29,7 @@ the front, so they change T by far less than the discretization error while maki
 
 from __future__ import annotations
 
-from ngsolve import H1, Grad, dx
+from ngsolve import H1, CoefficientFunction, Grad, dx
 
 from ..constitutive import entropy
 from .base import Context, Field, State, lumped_dx
@@ -42,6 +42,9 @@ class ThermalField(Field):
 
     name = "thermal"
     symbols = ("T",)
+    initial_range = {"T": (0.0, float("inf"))}
+    reads = ("phi", "u", "d")
+    couples = ("mechanics",)  # the thermo-elastic entropy
 
     def __init__(self, order: int = 1, dirichlet: str = "", thermoelastic: bool = False,
                  lumped: bool = True):
@@ -50,14 +53,32 @@ class ThermalField(Field):
         self.dirichlet = dirichlet
         self.thermoelastic = thermoelastic
 
+    @classmethod
+    def from_scene(cls, scene) -> "ThermalField":
+        return cls(dirichlet="|".join(scene.temperature), thermoelastic=scene.thermoelastic)
+
+    @classmethod
+    def inactive_value(cls, symbol: str, ctx: Context):
+        """``T_reference`` (default T_m: no thermal strain)."""
+        return CoefficientFunction(ctx.extras.get("T_reference", ctx.material.thermal.T_m))
+
+    def initial_values(self, ctx: Context) -> dict:
+        return {"T": ctx.material.thermal.T_m}
+
+    def dirichlet_bcs(self, scene) -> list:
+        from ..solvers.block import DirichletBC
+
+        return [DirichletBC("T", region, value) for region, value in scene.temperature.items()]
+
     def spaces(self, mesh):
         return {"T": H1(mesh, order=self.order, dirichlet=self.dirichlet)}
 
     def _entropy(self, state: State, ctx: Context):
         thermal = ctx.material.thermal
         extra = None
-        if self.thermoelastic and "mechanics" in ctx.active:
-            extra = ctx.extras["fields"]["mechanics"].thermoelastic_entropy(state, ctx)
+        mechanics = self.partners.get("mechanics")
+        if self.thermoelastic and mechanics is not None:
+            extra = mechanics.thermoelastic_entropy(state, ctx)
         return entropy(state["phi"], thermal, extra)
 
     def residual_terms(self, state: State, tests, old: State, ctx: Context):

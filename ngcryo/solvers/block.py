@@ -71,7 +71,7 @@ class Block:
     """Fields solved together; ``solve()`` runs Newton and writes back to the store."""
 
     def __init__(self, fields, store: FieldStore, ctx: Context, bcs=(), fixed_dofs=None,
-                 options: NewtonOptions | None = None, compile: str = "fast", lazy=None):
+                 options: NewtonOptions | None = None, compile: str = "fast"):
         self.fields = list(fields)
         self.store, self.ctx = store, ctx
         self.name = "+".join(f.name for f in self.fields)
@@ -88,15 +88,17 @@ class Block:
         offsets = np.cumsum([0] + [V.ndof for V in spaces])
         self.ranges = [slice(int(offsets[i]), int(offsets[i + 1])) for i in range(len(spaces))]
 
-        state, old = store.state(trials), store.state(old=True)
-        terms = (self.fields[0].energy_terms(state, old, ctx) if len(self.fields) == 1
+        # each field sees its own symbols and those it declares it reads (Field.reads)
+        states = [(store.state(trials, field=f), store.state(old=True, field=f))
+                  for f in self.fields]
+        terms = (self.fields[0].energy_terms(*states[0], ctx) if len(self.fields) == 1
                  else None)
         self.symmetric = terms is not None
         self.a = BilinearForm(self.fes, symmetric=self.symmetric)
         if terms is not None:
             self.a += Variation(_integrals(terms, compile))
         else:
-            for f in self.fields:
+            for f, (state, old) in zip(self.fields, states):
                 self.a += _integrals(f.residual_terms(state, tests, old, ctx), compile)
         self.inverse = available_inverse(self.symmetric)
 
@@ -114,12 +116,8 @@ class Block:
         self.reference_norms = None
         self.last_report = NewtonReport()
         self.solver_cache: dict = {}
-        # lazy re-solve: symbol read from other blocks -> largest nodal change since this
-        # block's last solve that does not require solving it again
-        self.lazy = dict(lazy or {})
-        self._inputs_at_solve = None
         # initial guess of a step's first pass, set by the caller: predictor() writes it
-        # to the store, only when the block is really solved (not skipped as lazy)
+        # to the store, only when the block is really solved (not skipped by its fields)
         self.predictor = None
 
     def _component(self, symbol_index: int):
@@ -166,38 +164,21 @@ class Block:
         for i, s in enumerate(self.symbols):
             self.store.gf[s].vec.data = self._component(i).vec
 
-    def inputs_changed(self) -> bool:
-        """False only when every lazy input moved less than its threshold since the last
-        solve and no boundary data of this block depends on time."""
-        if not self.lazy or self._inputs_at_solve is None:
-            return True
-        if any(bc.time_dependent for bc in self.bcs):
-            return True
-        return any(np.max(np.abs(self.store.gf[s].vec.FV().NumPy() - self._inputs_at_solve[s]),
-                          initial=0.0) > tol for s, tol in self.lazy.items())
-
     def refresh_tangent(self) -> None:
         """Make the next solve start from a freshly assembled and factorized tangent (the
         direct solver's symbolic analysis is kept and reused)."""
         self.solver_cache["stale"] = True
 
-    def forget_inputs(self) -> None:
-        """Force the next solve (after a step was undone)."""
-        self._inputs_at_solve = None
-
-    def solve(self, t: float, first_pass: bool, force: bool = False) -> NewtonReport:
+    def solve(self, t: float, first_pass: bool) -> NewtonReport:
         """Newton on this block at time t; the result is written to the store. Its wall
         time, hooks (the damage history's update) included, is added to ``wall``."""
         start = time.perf_counter()
         try:
-            return self._solve(t, first_pass, force)
+            return self._solve(t, first_pass)
         finally:
             self.wall += time.perf_counter() - start
 
-    def _solve(self, t: float, first_pass: bool, force: bool) -> NewtonReport:
-        if not force and not self.inputs_changed():
-            self.last_report = NewtonReport()
-            return self.last_report
+    def _solve(self, t: float, first_pass: bool) -> NewtonReport:
         needed = [f.before_solve(self.store, self.ctx) for f in self.fields]
         if not any(needed):
             self.last_report = NewtonReport()
@@ -220,9 +201,6 @@ class Block:
         self.unload()
         for f in self.fields:
             f.after_solve(self.store, self.ctx)
-        if self.lazy:
-            self._inputs_at_solve = {s: self.store.gf[s].vec.FV().NumPy().copy()
-                                     for s in self.lazy}
         self.last_report = report
         return report
 

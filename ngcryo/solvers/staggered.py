@@ -96,7 +96,7 @@ class StaggeredScheme:
         self._diff = {s: _l2_norm_cf(store.gf[s] - self._prev[s]) for s in self.monitor}
         self._mesh = store.mesh
 
-    def solve_step(self, t: float, force: bool = False, start: int = 0) -> StepReport:
+    def solve_step(self, t: float, start: int = 0) -> StepReport:
         """Passes over ``blocks[start:]`` until the monitored fields stop changing."""
         report = StepReport()
         blocks = self.blocks[start:]
@@ -104,7 +104,7 @@ class StaggeredScheme:
             self._prev[s].vec.data = self.store.gf[s].vec
         for k in range(self.options.max_its):
             for block in blocks:
-                r = block.solve(t, first_pass=(k == 0), force=force)
+                r = block.solve(t, first_pass=(k == 0))
                 report.newton_iterations[block.name] = (
                     report.newton_iterations.get(block.name, 0) + r.iterations)
                 report.factorizations += r.factorizations
