@@ -180,7 +180,6 @@ def _configure_logging(args) -> None:
     _HANDLER.setFormatter(logging.Formatter("ngcryo: %(message)s"))
     log.addHandler(_HANDLER)
     log.setLevel(level)
-    log.propagate = False
 
 
 def main(argv=None) -> int:

@@ -97,3 +97,18 @@ def test_checkpoint_payload_collects_each_outputs_state_under_its_key():
     loop = pl.RunLoop(Simulation(_scene()), [Stateful(), pl.Callback(lambda *a: None)])
     arrays, extra = loop.checkpoint_payload()
     assert arrays == {"mine/a": [1.0]} and extra == {"mine": {"n": 1}}
+
+
+def test_one_warning_when_pardiso_is_missing(monkeypatch, caplog):
+    """Without MKL's pardiso ngcryo shall say so once per process (the solves fall back to
+    umfpack/sparsecholesky), not at every run."""
+    from ngcryo import case_runner
+    from ngcryo.solvers import block
+
+    monkeypatch.setattr(block, "_PARDISO", False)
+    monkeypatch.setattr(case_runner, "_PARDISO_CHECKED", False)
+    with caplog.at_level("WARNING", logger="ngcryo"):
+        assert case_runner.warn_without_pardiso() is False
+        assert case_runner.warn_without_pardiso() is False
+    warnings = [r for r in caplog.records if "pardiso" in r.getMessage()]
+    assert len(warnings) == 1 and warnings[0].levelname == "WARNING"
