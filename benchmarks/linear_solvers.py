@@ -100,26 +100,18 @@ def measure(n: int, repeats: int) -> list[dict]:
 
 
 def run_linear_solvers(sizes, repeats: int, out: Path, cmd: str) -> list[dict]:
+    import json
+
     from ngcryo.io import write_csv
 
-    from .scaling import _append, _machine
+    from . import report
+    from .scaling import _machine
 
     rows = [dict(r, n=n) for n in sizes for r in measure(n, repeats)]
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "linear-solvers.csv", {k: [r[k] for r in rows] for k in rows[0]})
-    lines = [f"\n## linear-solvers ({date.today().isoformat()})\n",
-             "Case I after its first step: the (T, phi) and mechanics tangents factorized by "
-             "each direct solver configuration in one process (TaskManager on); first "
-             "factorization, `Update()` (refactorization in place) and one solve, medians; "
-             "residual = |A x - b| / |b| on the free dofs for b = 1.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; medians of {repeats} runs "
-             "(first factorization: of min(repeats, 3)).\n",
-             "| N | block (dofs) | configuration | first [s] | Update [s] | solve [s] | "
-             "residual | factor nnz |", "| --- " * 8 + "|"]
-    for r in rows:
-        nnz = f"{r['factor_nnz']:,}" if r["factor_nnz"] is not None else ""
-        lines.append(f"| {r['n']} | {r['block']} ({r['ndof']:,}) | {r['config']} | "
-                     f"{r['first_s']:.3f} | {r['update_s']:.3f} | {r['solve_s']:.4f} | "
-                     f"{r['residual']:.1e} | {nnz} |")
-    _append(lines)
+    rec = {"kind": "linear-solvers", "command": cmd, "machine": _machine(),
+           "repeats": repeats, "date": date.today().isoformat(), "rows": rows}
+    (out / "linear-solvers.json").write_text(json.dumps(rec, indent=2) + "\n")
+    report.main(["--results", str(out)])
     return rows

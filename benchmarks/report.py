@@ -15,7 +15,9 @@ Kinds:
 * ``work-precision`` (``python -m benchmarks run NAME``): configurations with the median,
   min and max wall time of ``repeats`` runs, an error and further columns;
 * ``mkl-gain`` (``python -m benchmarks.mkl_gain``): the main job with and without MKL's
-  pardiso, interleaved in one process.
+  pardiso, interleaved in one process;
+* ``linear-solvers`` (``python -m benchmarks run linear-solvers``): the direct solvers on
+  Case I's tangents.
 """
 
 from __future__ import annotations
@@ -74,7 +76,26 @@ def render_mkl_gain(rec: dict) -> str:
     return "\n".join(lines)
 
 
-RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain}
+def render_linear_solvers(rec: dict) -> str:
+    """Factorization, refactorization and solve times per direct-solver configuration."""
+    lines = ["Case I after its first step: the (T, phi) and mechanics tangents factorized by "
+             "each direct solver configuration in one process (TaskManager on); first "
+             "factorization, `Update()` (refactorization in place) and one solve, medians; "
+             "residual = |A x - b| / |b| on the free dofs for b = 1.", "",
+             f"Command: `{rec['command']}`; machine: {rec['machine']}; medians of "
+             f"{rec['repeats']} runs (first factorization: of min(repeats, 3)).", "",
+             "| N | block (dofs) | configuration | first [s] | Update [s] | solve [s] | "
+             "residual | factor nnz |", "| --- " * 8 + "|"]
+    for r in rec["rows"]:
+        nnz = f"{r['factor_nnz']:,}" if r["factor_nnz"] is not None else ""
+        lines.append(f"| {r['n']} | {r['block']} ({r['ndof']:,}) | {r['config']} | "
+                     f"{r['first_s']:.3f} | {r['update_s']:.3f} | {r['solve_s']:.4f} | "
+                     f"{r['residual']:.1e} | {nnz} |")
+    return "\n".join(line.rstrip() for line in lines)
+
+
+RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain,
+             "linear-solvers": render_linear_solvers}
 
 
 def records(results: Path) -> dict:
