@@ -18,9 +18,11 @@ from .errors import BoundsError, ConvergenceError, SimulationError
 from .parameters import (DamageParameters, ElasticParameters, FreezingParameters, Material,
                          ThermalParameters, representative_cases, sent_validation,
                          solidification_validation)
+from .physics import Field, register_field, unregister_field
 from .scene import PAPER_GROUPS, PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
+from .time_integration import StepController, StepPredictor, Substepper
 
 try:  # one source: `version` in pyproject.toml, read from the installed package's metadata
     __version__ = _version("ngcryo")
@@ -33,4 +35,6 @@ __all__ = [
     "ThermalParameters", "representative_cases", "sent_validation", "solidification_validation",
     "PAPER_GROUPS", "PHYSICS", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
     "Simulation", "StepInfo", "NewtonOptions", "StaggeredOptions",
+    "Field", "register_field", "unregister_field",
+    "StepController", "StepPredictor", "Substepper",
 ]

@@ -139,8 +139,10 @@ def fingerprint(sim) -> dict:
         "substep": _plain(s.substep),
         "newton_by_field": _plain(dict(s.newton_by_field)),
     }
-    if "damage" in sim.fields:
-        fp["ndof"]["H"] = int(sim.fields["damage"].history.space.ndof)
+    for f in sim.fields.values():  # the fields' own arrays (damage: H on its quadrature points)
+        for key, value in f.state_dict().items():
+            if isinstance(value, np.ndarray):
+                fp["ndof"][key] = int(value.size)
     return fp
 
 

@@ -77,9 +77,10 @@ def _check_number(owner: str, name: str, value: Any, *, positive: bool = False,
 
 
 class _Validated:
-    """Mixin: per-field constraints declared in ``_rules`` are checked in __post_init__."""
+    """Mixin: per-field constraints declared in ``rules`` (parameter -> {"positive",
+    "nonnegative", "interval": (lo, hi)}) are checked in __post_init__."""
 
-    _rules: dict[str, dict] = {}
+    rules: dict[str, dict] = {}
     _choices: dict[str, tuple[str, ...]] = {}
 
     def __post_init__(self) -> None:
@@ -89,9 +90,9 @@ class _Validated:
                 raise ValueError(f"{type(self).__name__}.{name} = {value!r}: must be one of "
                                  + ", ".join(repr(a) for a in allowed))
         for f in fields(self):
-            if f.name not in self._rules:  # non-numeric fields (model) check themselves
+            if f.name not in self.rules:  # non-numeric fields (model) check themselves
                 continue
-            rule = self._rules[f.name]
+            rule = self.rules[f.name]
             object.__setattr__(self, f.name, _check_number(type(self).__name__, f.name,
                                                            getattr(self, f.name), **rule))
 
@@ -114,7 +115,7 @@ class ThermalParameters(_Validated):
     K_R: float = 1.0
     T_m: float = 273.0
     L: float = 1.4e8
-    _rules = {"C_v": {"positive": True}, "K_R": {"positive": True},
+    rules = {"C_v": {"positive": True}, "K_R": {"positive": True},
               "T_m": {"positive": True}, "L": {"nonnegative": True}}
 
     def reference_time(self, L_R: float) -> float:
@@ -140,7 +141,7 @@ class FreezingParameters(_Validated):
     M: float = 1e-6
     f0: float = 1.44e3
     beta: float = 4e-3
-    _rules = {"M": {"positive": True}, "f0": {"nonnegative": True}, "beta": {"positive": True}}
+    rules = {"M": {"positive": True}, "f0": {"nonnegative": True}, "beta": {"positive": True}}
 
 
 @dataclass(frozen=True)
@@ -163,7 +164,7 @@ class ElasticParameters(_Validated):
     alpha_water: float = 50e-6
     alpha_ice: float = 50e-6
     model: str = "neo-hookean"
-    _rules = {"mu": {"positive": True}, "K": {"positive": True},
+    rules = {"mu": {"positive": True}, "K": {"positive": True},
               "eps0": {"interval": (-0.5, 0.5)},
               "alpha_water": {"interval": (-1e-2, 1e-2)},
               "alpha_ice": {"interval": (-1e-2, 1e-2)}}
@@ -204,7 +205,7 @@ class DamageParameters(_Validated):
     l: float = 0.5e-3
     k_res: float = 1e-6
     compression: str = "degraded"
-    _rules = {"G_c": {"positive": True}, "l": {"positive": True},
+    rules = {"G_c": {"positive": True}, "l": {"positive": True},
               "k_res": {"interval": (0.0, 0.1)}}
     _choices = {"compression": ("degraded", "intact")}
 
@@ -338,7 +339,7 @@ def parameter_table(material: Material | None = None) -> list[dict[str, Any]]:
             value = getattr(obj, f.name)
             rows.append({"group": group, "name": f.name,
                          "unit": unit.group(1) if unit else "-", "value": value,
-                         "allowed": _allowed(obj._rules.get(f.name),
+                         "allowed": _allowed(obj.rules.get(f.name),
                                              obj._choices.get(f.name)),
                          "description": re.split(r"(?<=\.)\s", re.sub(
                              r"\s*\[[^\]]+\]", "", text).replace("``", "").strip())[0]})

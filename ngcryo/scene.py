@@ -282,9 +282,9 @@ class Scene:
             contain mechanics or damage, e.g. (thermal, freezing) -- is integrated over each
             step ``dt`` by its own substeps (``time_step.substep_scheme``) of at most ``h``
             (adapted to its Newton counts, cut back on failure), reading the later blocks'
-            fields from the end of the previous step; the later blocks (quasi-static mechanics, damage) are
-            then solved once per step ``dt`` and staggered among themselves. Documented
-            and measured in docs/modelling-choices.md.
+            fields from the end of the previous step; the later blocks (quasi-static
+            mechanics, damage) are then solved once per step ``dt`` and staggered among
+            themselves. Documented and measured in docs/modelling-choices.md.
         newton: Newton options of every block, unless ``newton_by_field`` names one of the
             block's fields.
         newton_by_field: field -> NewtonOptions for the block that contains that field, e.g.

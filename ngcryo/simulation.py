@@ -39,8 +39,7 @@ from .scene import AUTO_REAL_NDOF, Scene
 from .solvers.block import Block, DirichletBC
 from .solvers.staggered import StaggeredScheme, StepReport
 from .store import FieldStore
-from .time_integration import (CHANGE_CONTROL_FLOOR, STEP_PREDICTED, StepController,
-                               StepPredictor, Substepper)
+from .time_integration import CHANGE_CONTROL_FLOOR, StepController, StepPredictor, Substepper
 
 __all__ = ["CHANGE_CONTROL_FLOOR", "Simulation", "StepInfo"]
 
@@ -111,14 +110,13 @@ class Simulation:
 
     # -- construction --------------------------------------------------------------------
     def _attach_step_predictor(self) -> StepPredictor:
-        """The step predictor (``time_step.step_predictor``) of the quasi-static blocks that
-        solve mechanics, attached to them."""
+        """The step predictor (``time_step.step_predictor``) of the unknowns of the
+        ``Field.extrapolated`` fields outside a substepped block, attached to their blocks."""
         predictor = []
         if self.scene.time_step.step_predictor:
             for block in self.blocks:
-                symbols = [sym for sym in block.symbols if sym in STEP_PREDICTED]
-                if symbols and not (self.substepper is not None and block is self.blocks[0]):
-                    predictor += symbols
+                if not (self.substepper is not None and block is self.blocks[0]):
+                    predictor += [s for f in block.fields if f.extrapolated for s in f.symbols]
         step_predictor = StepPredictor(self.store, self.dt, predictor)
         for block in self.blocks:
             symbols = tuple(sym for sym in block.symbols if sym in predictor)

@@ -23,15 +23,12 @@ import numpy as np
 
 from .errors import ConvergenceError
 
-__all__ = ["CHANGE_CONTROL_FLOOR", "STEP_PREDICTED", "StepController", "StepPredictor",
-           "Substepper", "bdf2_coefficients", "extrapolation_weights"]
+__all__ = ["CHANGE_CONTROL_FLOOR", "StepController", "StepPredictor", "Substepper",
+           "bdf2_coefficients", "extrapolation_weights"]
 
 #: the damage step control's floor, as a fraction of the largest step: a step that overshoots
 #: its ``target_change`` is redone shorter down to it, and the control shrinks none below it
 CHANGE_CONTROL_FLOOR = 1.0 / 64.0
-#: symbols extrapolated across steps by ``TimeStepOptions.step_predictor`` (not d: it is
-#: driven by its history and bounded)
-STEP_PREDICTED = ("u", "p")
 
 
 def bdf2_coefficients(h: float, h_prev: float) -> tuple[float, float, float]:

@@ -91,7 +91,7 @@ def test_parameter_value_is_accepted_or_named(spec, value):
     stored = getattr(obj, name)
     assert _is_real(stored), (name, value, stored)
     assert type(stored) is float
-    rule = cls._rules.get(name, {})
+    rule = cls.rules.get(name, {})
     if rule.get("positive"):
         assert stored > 0
     if rule.get("nonnegative"):

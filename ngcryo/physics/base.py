@@ -117,6 +117,9 @@ class Field:
     quantities: tuple[str, ...] = ()
     #: boundary values are reached by Newton's first iteration rather than set at t = 0
     lifts_dirichlet: bool = False
+    #: the step predictor (``TimeStepOptions.step_predictor``) extrapolates this quasi-static
+    #: field's unknowns over the last two steps for a step's first Newton guess
+    extrapolated: bool = False
     #: the field takes states inside a step, at the substep ends of the substepped block
     #: (``TimeStepOptions.sample_history``, ``ctx.extras["history_samples"]``)
     samples_substeps: bool = False

@@ -54,6 +54,7 @@ class MechanicsField(Field):
     transient = False
     quantities = ("P", "psi_el")
     lifts_dirichlet = True
+    extrapolated = True
 
     def __init__(self, dim: int = 2, order: int = 2, formulation: str = "mixed",
                  dirichlet: tuple[str, ...] | None = None, history_energy: str = "pressure"):
