@@ -63,7 +63,7 @@ def measure(n: int, repeats: int) -> list[dict]:
     sim = Simulation(case1(n=n).scene)
     next(sim.steps())
     rows = []
-    with TaskManager():  # as the cases run at this size (Simulation._threaded)
+    with TaskManager():  # as the cases run at this size (Simulation.threaded)
         for symbol, label, inverse, flags in CONFIGS:
             block = next(b for b in sim.blocks if symbol in b.symbols)
             block.a.AssembleLinearization(block.gf.vec)

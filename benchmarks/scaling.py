@@ -161,7 +161,7 @@ def worker_case1(n: int, end_time: float, fixed_dt: float = 0.0) -> dict:
     return {"n": n, "end_time": end_time, "fixed_dt": fixed_dt, "build_s": build, "run_s": run,
             "steps": steps, "step_retries": retries, "substeps": substeps,
             "substep_retries": substep_retries, "staggered_passes": passes,
-            "threaded": bool(sim._threaded), "d_max": float(d.max()),
+            "threaded": bool(sim.threaded), "d_max": float(d.max()),
             "dofs": _block_dofs(sim), "blocks": timers.blocks, "peak_rss_gb": _rss_gb()}
 
 
@@ -191,7 +191,7 @@ def worker_case4(divisor: float, phase: str) -> dict:
     sim = Simulation(case.scene)
     sim.initialise()
     out.update(build_s=time.perf_counter() - t0, rss_build_gb=_rss_gb(), dofs=_block_dofs(sim),
-               threaded=bool(sim._threaded))
+               threaded=bool(sim.threaded))
     print(json.dumps(out), flush=True)
     t0 = time.perf_counter()
     if phase == "step":  # progress every 20 s: a stopped step still tells where time went

@@ -97,8 +97,9 @@ class Simulation:
                              scene.newton_options(group), compile=self.compile)
                        for group in groups]
         self.scheme = StaggeredScheme(self.blocks, self.store, scene.staggered)
-        # NGSolve's TaskManager costs ~30 ms per entry: worth it only for large blocks
-        self._threaded = max(b.fes.ndof for b in self.blocks) > THREADED_NDOF
+        #: steps run under NGSolve's TaskManager (threaded assembly and factorization), which
+        #: costs ~30 ms per entry: worth it only for large blocks
+        self.threaded = max(b.fes.ndof for b in self.blocks) > THREADED_NDOF
         if self.substepper is not None:
             self.substepper.attach(self.blocks[0], lambda symbols: self.check_bounds(symbols))
         self.step_predictor = self._attach_step_predictor()
@@ -223,7 +224,7 @@ class Simulation:
 
     def try_step(self, dt: float) -> StepReport:
         """Solve the step (t, t + dt) without accepting it (:meth:`undo` takes it back)."""
-        if self._threaded:
+        if self.threaded:
             with TaskManager():
                 return self._solve_step(dt)
         return self._solve_step(dt)
