@@ -7,7 +7,10 @@
 * The residual norms per symbol are those of its free entries.
 * ``first_step_growth`` takes a time step's first full step although it raises the residual
   (a load step) and reaches the analytical solution in two iterations, where a monotone
-  line search stalls.
+  line search halves it and needs four.
+* Every fresh factorization's solve is checked: an inaccurate direct solver (pardiso's
+  perturbed pivots on a millimetre-size 3D u--p system) is replaced by an exact one, so
+  that a linear system still takes one Newton step.
 * ``monotonicity="correction"`` takes undamped Newton steps on a badly scaled system where
   the residual test cuts them, with the iterates of plain Newton (affine covariance).
 * Modified Newton (a kept factorization's step taken while it decreases the residual) and the
@@ -18,6 +21,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -152,9 +156,56 @@ def test_first_step_growth_takes_the_load_step():
     assert (u1, u2) == pytest.approx((10.0, 3.0), rel=1e-10)
     assert first.residuals[1] == pytest.approx([9.0, 0.0], abs=1e-12)  # the full step taken
     assert first.iterations == 2
-    # monotone: halved first step, then the line search fails (at iteration 6)
-    with pytest.raises(ConvergenceError, match="line search failed"):
-        _load_step_problem(None)
+    # monotone: the first step is halved, and Newton needs twice the iterations
+    _, monotone = _load_step_problem(None)
+    assert monotone.residuals[1] == pytest.approx([2.75, 1.5], abs=1e-12)
+    assert monotone.iterations == 4
+
+
+def _small_pressure_system(side: float):
+    """The linear u--p saddle point of slightly compressible elasticity on a cube of edge
+    ``side`` (P2 x P1 on 162 tetrahedra, u = 0 on one face, mu = 10 kPa, K = 1000 mu), with a
+    load in the pressure rows only (as an eigenstrain gives): its p--p block ~h^3/K lies
+    ~1e-16 below the u--u block ~mu h at side = 2 mm, 1e-10 at 1 m."""
+    from ngsolve import H1, InnerProduct, VectorH1, div
+    from ngsolve import Grad as G
+    from ngsolve.meshes import MakeStructured3DMesh
+
+    mesh = MakeStructured3DMesh(hexes=False, nx=3, ny=3, nz=3,
+                                mapping=lambda a, b, c: (side * a, side * b, side * c))
+    V = VectorH1(mesh, order=2, dirichlet="left") * H1(mesh, order=1)
+    (u, p), (v, q) = V.TnT()
+    mu, K = 1e4, 1e7
+    a = BilinearForm(V, symmetric=True)
+    a += (mu * InnerProduct(G(u), G(v)) + p * div(v) + q * div(u) - p * q / K
+          - 1e-3 * (1 + x / side) * q) * dx
+    gf = GridFunction(V)
+    n_u = V.components[0].ndof
+    return a, gf, V.FreeDofs(), [slice(0, n_u), slice(n_u, V.ndof)], [side, mu]
+
+
+@pytest.mark.parametrize("solver", ["pardiso-symmetric", "sparsecholesky"])
+def test_newton_solves_a_millimetre_3d_pressure_system_in_one_step(solver, caplog):
+    """A linear system is solved by one Newton step whatever the direct solver: a solver
+    whose solve misses ``SOLVE_TOLERANCE`` (pardiso's symmetric-indefinite LDL^T perturbs the
+    pressure pivots of a millimetre-size 3D u--p tangent: relative residual ~0.5) is
+    replaced by its exact fallback, and the run says so once."""
+    if solver.startswith("pardiso") and available_inverse(False) != "pardiso":
+        pytest.skip("MKL pardiso not loadable")
+    a, gf, free, ranges, scales = _small_pressure_system(2e-3)
+    opts = NewtonOptions(rtol=1e-10, xtol=1e-12)
+    cache: dict = {}
+    with caplog.at_level("WARNING", logger="ngcryo"):
+        report = newton_solve(a, gf, free, ranges, scales, solver, opts, cache=cache)
+    # residuals weighted by the symbols' scales (work-like, comparable): one step leaves
+    # round-off (u's own residual starts at 0, p's is the load)
+    work = [math.hypot(*(sc * r for sc, r in zip(scales, norms))) for norms in report.residuals]
+    assert work[1] <= 1e-10 * work[0], report.residuals
+    switched = [rec.message for rec in caplog.records if "relative residual" in rec.message]
+    if solver == "pardiso-symmetric":
+        assert cache.get("fallback") == "sparsecholesky" and len(switched) == 1, switched
+    else:
+        assert "fallback" not in cache and not switched
 
 
 def _scaled_cubic(weight, monotonicity):

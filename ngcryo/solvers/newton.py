@@ -7,6 +7,13 @@ residual form); nothing here knows the physics. Conventions:
   increment on the boundary dofs and the tangent's response to it in the interior, so that a
   large boundary step does not invert the boundary elements.
 * The residual of ``Apply`` contains the Dirichlet rows; norms use the free dofs only.
+* Every fresh factorization is checked on the system it solves (one matrix-vector
+  product): a solve whose relative residual exceeds ``SOLVE_TOLERANCE`` is redone with a
+  new factorization when it came from a refactorization in place (``Update()``), and
+  otherwise with the solver of ``FALLBACK_SOLVERS``, kept for the block's later solves.
+  Pardiso's symmetric-indefinite LDL^T perturbs the tiny pivots of the pressure rows of a
+  millimetre-size 3D u--p tangent (p--p block ~h^3/K against ~mu h for u): its solutions
+  are wrong by 10-50 % and Newton crawls at a linear rate that no time step cures.
 * Convergence per symbol: ``|r_s| <= rtol |r_s^0|`` or ``max |du_s| <= xtol * scale_s``,
   where ``r_s^0`` is the largest residual of the symbol in this solve (usually the first) and ``scale_s`` the symbol's typical
   magnitude (T_m for temperature, 1 for phase fields, the body size for displacement).
@@ -14,6 +21,7 @@ residual form); nothing here knows the physics. Conventions:
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -24,6 +32,16 @@ from .options_check import require_bool, require_choice, require_int, require_nu
 
 __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
 
+
+log = logging.getLogger("ngcryo")
+
+#: largest relative residual |A x - b| / |b| (free dofs) of a fresh factorization's solve;
+#: the exact direct solvers leave 1e-10..3e-7 on the cases' tangents, pardiso's perturbed
+#: symmetric-indefinite factorization of a 3D u--p tangent 0.2
+SOLVE_TOLERANCE = 1e-4
+#: direct solver -> the solver used instead when its solve misses SOLVE_TOLERANCE
+FALLBACK_SOLVERS = {"pardiso-symmetric": "sparsecholesky", "pardiso": "umfpack",
+                    "sparsecholesky": "umfpack"}
 
 #: what a fresh Newton step must decrease (NewtonOptions.monotonicity)
 MONOTONICITY_TESTS = ("residual", "correction")
@@ -112,6 +130,18 @@ def _norms(vec_np, selectors):
     return out
 
 
+def _solve_error(mat, rhs, solution, sign, free, work) -> float:
+    """|A (sign x) - b| / |b| on the free dofs: how well a direct solve did (0 for b = 0)."""
+    work.data = mat * solution
+    work.data *= sign
+    work.data -= rhs
+    b = rhs.FV().NumPy()[free]
+    b_norm = float(np.linalg.norm(b))
+    if b_norm == 0.0:
+        return 0.0
+    return float(np.linalg.norm(work.FV().NumPy()[free])) / b_norm
+
+
 def _scaled_norm(vec_np, ranges, scales) -> float:
     """sqrt(sum_s (|x_s|_2 / scale_s)^2): a dof vector's length in the symbols' units."""
     return math.sqrt(sum((float(np.dot(vec_np[rg], vec_np[rg])) ** 0.5 / sc) ** 2
@@ -145,6 +175,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     du = w.CreateVector()
     w_trial = w.CreateVector()
     r_at_w = w.CreateVector()
+    check = w.CreateVector()  # A x - b of a fresh factorization's solve
     free = cache.get("free") if cache is not None else None
     if free is None:
         free = np.array(list(freedofs), dtype=bool)
@@ -206,21 +237,49 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         first_fresh = (fresh and report.factorizations == 0 and reference_norms is None
                        and len(scaled) > 1 and min(scaled) <= 1e-10 * max(scaled))
         if fresh:
-            inv = _factorize(a, w, freedofs, inverse, cache)
-            report.factorizations += 1
-        else:
-            inv = cache["inverse"]
+            r_at_w.data = r  # the rhs again if the solve must be redone (below)
+        renew = False  # a new factorization instead of the kept one's Update()
+        while True:
+            if fresh:
+                inverse = cache.get("fallback", inverse) if cache is not None else inverse
+                kept = cache.get("inverse") if cache is not None else None
+                inv = _factorize(a, w, freedofs, inverse, cache, renew)
+                updated = inv is kept  # refactorized in place (Update())
+                report.factorizations += 1
+            else:
+                inv = cache["inverse"]
+            if lifting:
+                du.FV().NumPy()[:] = lift
+                r.data += a.mat * du  # linearized residual at w + lift
+                w_trial.data = inv * r
+                du.FV().NumPy()[:] = lift - w_trial.FV().NumPy()
+            elif kept_correction and not fresh:  # computed by the last step's test
+                du.data = -1.0 * correction
+            else:
+                du.data = inv * r
+                du.data *= -1.0
+            if not fresh:
+                break
+            # the solve of a fresh factorization: rhs r, solution w_trial (lifting) or -du
+            error = _solve_error(a.mat, r, w_trial if lifting else du,
+                                 1.0 if lifting else -1.0, free, check)
+            if error <= SOLVE_TOLERANCE:
+                break
+            r.data = r_at_w
+            if updated:  # refactorized in place: try a new factorization first
+                renew = True
+                continue
+            fallback = FALLBACK_SOLVERS.get(inverse)
+            if fallback is None or cache is None:
+                raise ConvergenceError(
+                    f"Newton ({name}): the {inverse} solve of the tangent has relative "
+                    f"residual {error:.3g} (> {SOLVE_TOLERANCE:g})", name, report.residuals)
+            log.warning("%s: the %s solve of the tangent has relative residual %.3g "
+                        "(> %g); using %s for this block", name, inverse, error,
+                        SOLVE_TOLERANCE, fallback)
+            cache["fallback"] = fallback
+            cache.pop("inverse", None)
         first_lift = lifting
-        if lifting:
-            du.FV().NumPy()[:] = lift
-            r.data += a.mat * du  # linearized residual at w + lift
-            w_trial.data = inv * r
-            du.FV().NumPy()[:] = lift - w_trial.FV().NumPy()
-        elif kept_correction and not fresh:  # computed by the last step's test
-            du.data = -1.0 * correction
-        else:
-            du.data = inv * r
-            du.data *= -1.0
         kept_correction = have_correction = False
         dun = du.FV().NumPy()
         du_norm = _scaled_norm(dun, ranges, scales) if by_correction else 0.0
@@ -339,10 +398,12 @@ def _new_inverse(mat, freedofs, inverse: str):
     return mat.Inverse(freedofs, inverse=name, flags=as_flags(flags))
 
 
-def _factorize(a, w, freedofs, inverse: str, cache):
-    """Assemble the tangent at w and factorize it (reusing the symbolic step if cached)."""
+def _factorize(a, w, freedofs, inverse: str, cache, renew: bool = False):
+    """Assemble the tangent at w and factorize it, reusing the symbolic step of a cached
+    factorization (``Update()``) unless ``renew``."""
     a.AssembleLinearization(w)
-    inv = cache.get("inverse") if cache is not None and inverse in UPDATABLE else None
+    inv = (cache.get("inverse") if cache is not None and inverse in UPDATABLE and not renew
+           else None)
     if inv is None:
         inv = _new_inverse(a.mat, freedofs, inverse)
     else:
