@@ -94,7 +94,7 @@ def strip_history(nx: int, history_energy: str) -> float:
     from ngsolve.meshes import MakeStructured2DMesh
 
     import ngcryo as nc
-    from ngcryo.cases import _tanh
+    from ngcryo.seed import _tanh
 
     lx, ly = STRIP
     mesh = MakeStructured2DMesh(quads=True, nx=nx, ny=2, mapping=lambda a, b: (lx * a, ly * b))

@@ -20,6 +20,7 @@ from .parameters import (DamageParameters, ElasticParameters, FreezingParameters
                          solidification_validation)
 from .physics import Field, register_field, unregister_field
 from .scene import PAPER_GROUPS, PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
+from .seed import boundary_distance, seed_layer
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
 from .time_integration import StepController, StepPredictor, Substepper
@@ -35,6 +36,7 @@ __all__ = [
     "ThermalParameters", "representative_cases", "sent_validation", "solidification_validation",
     "PAPER_GROUPS", "PHYSICS", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
     "Simulation", "StepInfo", "NewtonOptions", "StaggeredOptions",
+    "boundary_distance", "seed_layer",
     "Field", "register_field", "unregister_field",
     "StepController", "StepPredictor", "Substepper",
 ]

@@ -16,7 +16,7 @@ Choices the paper leaves open (also in docs/modelling-choices.md):
 * Case III: the initial frozen layer of eq. (ic_c) lies along every boundary, outer and
   inner, with d(X) the distance to the nearest boundary.
 * Case IV: the strip of eq. (ic_c) uses the distance to the kidney outline, computed at the
-  mesh vertices from a fine polygon of the outline.
+  mesh vertices from a fine polygon of the outline (``ngcryo.seed.boundary_distance``).
 """
 
 from __future__ import annotations
@@ -27,12 +27,13 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp, x, y
+from ngsolve import IfPos, x, y
 
 from .geometry import (kidney_curve, kidney_mesh, refine_uniformly, square_annulus_mesh,
                        square_mesh)
 from .parameters import representative_cases
 from .scene import PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions, _finite
+from .seed import boundary_distance, seed_phi
 from .simulation import CHANGE_CONTROL_FLOOR
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
@@ -80,11 +81,6 @@ class Case:
     extra: dict = field(default_factory=dict)
 
 
-def _tanh(z):
-    """Overflow-safe tanh from exp (NGSolve has no tanh coefficient function)."""
-    return IfPos(z, (1 - exp(-2 * z)) / (1 + exp(-2 * z)), (exp(2 * z) - 1) / (exp(2 * z) + 1))
-
-
 def _min(a, b):
     return IfPos(a - b, b, a)
 
@@ -92,9 +88,10 @@ def _min(a, b):
 def initial_phi(distance, L: float = L_R):
     """phi_i = 1/2 [1 + tanh(gamma (d(X) - delta))], gamma = 80/L_R, delta = 0.02 L_R.
 
-    The paper's initial phase field of the representative cases (§5).
+    The paper's initial phase field of the representative cases (§5); for any mesh and
+    named boundaries see :func:`ngcryo.seed.seed_layer`.
     """
-    return 0.5 * (1.0 + _tanh((80.0 / L) * (distance - 0.02 * L)))
+    return seed_phi(distance, 0.02 * L, 80.0 / L)
 
 
 @dataclass(frozen=True)
@@ -327,24 +324,10 @@ def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
                 extra={"protocol": {"outer": outer, "inner": inner}})
 
 
-def _boundary_distance(mesh, side: float):
-    """H1 (P1) field of the distance from each vertex to the kidney outline."""
+def _kidney_outline(side: float):
+    """A fine polygon (4001 points) of the analytic kidney outline (``kidney_curve``)."""
     t = np.linspace(0.0, 2 * np.pi, 4001)
-    curve = np.array(kidney_curve(side, t)).reshape(2, -1).T
-    a, b = curve[:-1], curve[1:]
-    pts = np.array([v.point for v in mesh.vertices])
-    ab = b - a
-    dist = np.full(len(pts), np.inf)
-    for start in range(0, len(pts), 2048):  # chunks keep memory bounded
-        p = pts[start:start + 2048, None, :]
-        s = np.clip(np.sum((p - a) * ab, axis=2) / np.sum(ab * ab, axis=1), 0.0, 1.0)
-        d = np.linalg.norm(p - (a + s[..., None] * ab), axis=2)
-        dist[start:start + 2048] = d.min(axis=1)
-    V = H1(mesh, order=1)
-    gf = GridFunction(V)
-    for vnr, value in enumerate(dist):  # P1 vertex dofs are nodal values
-        gf.vec[V.GetDofNrs(NodeId(VERTEX, vnr))[0]] = value
-    return gf
+    return np.array(kidney_curve(side, t)).reshape(2, -1).T
 
 
 def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
@@ -364,7 +347,7 @@ def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     mesh = refine_uniformly(kidney_mesh(L_R, maxh=maxh), refine, curve_order=2)
-    dist = _boundary_distance(mesh, L_R)
+    dist = boundary_distance(mesh, outline=_kidney_outline(L_R))
     end = end_time if end_time is not None else 0.00712 * t_R
     instants = (0.0, 0.00356 * t_R, 0.00712 * t_R)
     disp = (DisplacementBC("outer", 0, 0.0), DisplacementBC("outer", 1, 0.0))
