@@ -7,7 +7,9 @@ fields at the output instants (``vtk/``), for Case III the probe history
 (``probe.csv``), the integral quantities of every accepted step (``series.csv``,
 ``series.png``: :class:`ngcryo.output.SeriesRecorder`), ``summary.json`` (extremes, the
 series' end values and peaks, cost, ``status``), and the restart state (``checkpoint/``,
-format in :mod:`ngcryo.checkpoint`).
+format in :mod:`ngcryo.checkpoint`). The run is one :class:`ngcryo.pipeline.RunLoop` with
+an output object for each of these (``Profiles``, ``Series``, ``VTK``, ``Contours``,
+``Probe``, the progress bar, ``Checkpoints``).
 
 No run lost (docs/stability.md, "No run lost"):
 
