@@ -19,7 +19,8 @@ from .parameters import (DamageParameters, ElasticParameters, FreezingParameters
                          ThermalParameters, representative_cases, sent_validation,
                          solidification_validation)
 from .physics import Field, register_field, unregister_field
-from .scene import PAPER_GROUPS, PHYSICS, DisplacementBC, Pin, Scene, TimeStepOptions
+from .scene import (PAPER_GROUPS, PHYSICS, Convection, DisplacementBC, Pin, Scene,
+                    TimeStepOptions)
 from .seed import boundary_distance, seed_layer
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
@@ -34,7 +35,7 @@ __all__ = [
     "BoundsError", "ConvergenceError", "SimulationError",
     "DamageParameters", "ElasticParameters", "FreezingParameters", "Material",
     "ThermalParameters", "representative_cases", "sent_validation", "solidification_validation",
-    "PAPER_GROUPS", "PHYSICS", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
+    "PAPER_GROUPS", "PHYSICS", "Convection", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
     "Simulation", "StepInfo", "NewtonOptions", "StaggeredOptions",
     "boundary_distance", "seed_layer",
     "Field", "register_field", "unregister_field",

@@ -24,7 +24,8 @@ from .solvers.options_check import require_bool
 from .physics import field_classes
 from .solvers.staggered import StaggeredOptions
 
-__all__ = ["PHYSICS", "DisplacementBC", "Pin", "TimeStepOptions", "Scene", "PAPER_GROUPS"]
+__all__ = ["PHYSICS", "Convection", "DisplacementBC", "Pin", "TimeStepOptions", "Scene",
+           "PAPER_GROUPS"]
 
 #: the fields of the paper's model (``ngcryo.physics``), in the order they are built
 PHYSICS = tuple(cls.name for cls in field_classes())
@@ -106,6 +107,19 @@ class Pin:
 
     point: tuple[float, ...]
     components: tuple[int, ...] = (0, 1)
+
+
+@dataclass(frozen=True)
+class Convection:
+    """Convective heat transfer to a bath, q . n = h (T - T_bath(t)), on a boundary.
+
+    ``h`` [W/(m^2 K)] >= 0; ``T_bath`` [K] > 0: a number, a scalar CoefficientFunction, or
+    ``f(t)`` (e.g. a :class:`~ngcryo.cases.PiecewiseLinear` table). A Robin term of the heat
+    equation (``ngcryo.physics.thermal``; docs/modelling-choices.md).
+    """
+
+    h: float
+    T_bath: Value
 
 
 @dataclass(frozen=True)
@@ -256,6 +270,10 @@ class Scene:
         end_time, dt: final time and (largest) time step [s]. For quasi-static mechanics the
             "time" is a load parameter.
         temperature: region regex -> prescribed temperature [K] (number, CF or ``f(t)``).
+        convection: region regex -> :class:`Convection` (q . n = h (T - T_bath(t))).
+        heat_flux: region regex -> prescribed outward heat flux q . n [W/m^2] (number, CF or
+            ``f(t)``; positive: heat leaves the body). A boundary without temperature,
+            convection or flux is insulated (q . n = 0).
         displacement: prescribed displacement components.
         pins: vertices fixed against rigid-body motion.
         initial: initial values of ``T``, ``phi``, ``d`` (number or CoefficientFunction);
@@ -298,6 +316,8 @@ class Scene:
     end_time: float
     dt: float
     temperature: dict[str, Value] = field(default_factory=dict)
+    convection: dict[str, Convection] = field(default_factory=dict)
+    heat_flux: dict[str, Value] = field(default_factory=dict)
     displacement: Sequence[DisplacementBC] = ()
     pins: Sequence[Pin] = ()
     initial: dict[str, Any] = field(default_factory=dict)
@@ -514,7 +534,8 @@ class Scene:
             values = _sample(value, self.mesh, self._region_vertices(regex))
         else:
             values = None
-        what = "a temperature > 0 [K]" if kind == "temperature" else "a finite displacement [m]"
+        what = {"temperature": "a temperature > 0 [K]", "heat flux": "a finite heat flux "
+                "[W/m^2]"}.get(kind, "a finite displacement [m]")
         if values is None:
             raise ValueError(f"{label} = {shown!r}: must be a number, a scalar "
                              f"CoefficientFunction or f(t) returning one ({what})")
@@ -579,9 +600,49 @@ class Scene:
                                  f"0..{dim - 1}")
         for regex, value in self.temperature.items():
             self._check_value(f"Scene.temperature[{regex!r}]", value, regex, "temperature")
+        self._validate_heat_exchange(physics, names)
         for i, bc in enumerate(self.displacement):
             self._check_value(f"Scene.displacement[{i}].value", bc.value, bc.region,
                               "displacement")
+
+    def _validate_heat_exchange(self, physics, names) -> None:
+        """``convection`` and ``heat_flux``: dicts on existing boundaries that have no
+        prescribed temperature; h >= 0, T_bath a temperature, fluxes finite."""
+        taken = {n for r in self.temperature for n in names if re.fullmatch(r, n)}
+        for label in ("convection", "heat_flux"):
+            entries = getattr(self, label)
+            if not isinstance(entries, Mapping):
+                raise ValueError(f"Scene.{label} = {entries!r}: must be a dict {{boundary "
+                                 f"regex: {'Convection' if label == 'convection' else 'flux'}}}")
+            if entries and "thermal" not in physics:
+                raise ValueError(f"Scene.{label} is given but 'thermal' is not in "
+                                 f"Scene.physics = {list(physics)}")
+            for regex, value in entries.items():
+                entry = f"Scene.{label}[{regex!r}]"
+                try:
+                    hits = {n for n in names if re.fullmatch(regex, n)} if isinstance(
+                        regex, str) else set()
+                except re.error as err:
+                    raise ValueError(f"{entry} is not a valid regex ({err}); the mesh has "
+                                     f"{sorted(names)}") from err
+                if not hits:
+                    raise ValueError(f"{entry} matches no boundary of the mesh; it has "
+                                     f"{sorted(names)}")
+                if hits & taken:
+                    raise ValueError(f"{entry}: boundary {sorted(hits & taken)} already has a "
+                                     "thermal condition (Scene.temperature or "
+                                     "Scene.convection); a boundary takes one")
+                if label == "heat_flux":
+                    self._check_value(entry, value, regex, "heat flux")
+                    continue
+                if not isinstance(value, Convection):
+                    raise ValueError(f"{entry} = {value!r}: must be a Convection(h, T_bath)")
+                if not (_finite(value.h) and value.h >= 0):
+                    raise ValueError(f"{entry}.h = {value.h!r}: must be a finite number >= 0 "
+                                     "(heat-transfer coefficient, W/(m^2 K))")
+                self._check_value(f"{entry}.T_bath", value.T_bath, regex, "temperature")
+            taken |= {n for r in entries if isinstance(r, str) for n in names
+                      if re.fullmatch(r, n)}
 
     def _validate_initial(self, physics) -> None:
         allowed = {s: cls.name for cls in field_classes() for s in cls.initial_range}

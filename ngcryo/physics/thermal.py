@@ -18,6 +18,13 @@ Capacity and latent terms are mass-lumped (vertex quadrature, ``lumped=True``), 
 discrete heat equation obeys a maximum principle (no undershoot below the boundary
 temperature next to a cold wall).
 
+Boundaries: a prescribed temperature (Dirichlet), convection to a bath
+q . n = h (T - T_bath(t)) (a Robin term, ``Scene.convection``) or a prescribed outward flux
+q . n (``Scene.heat_flux``); any other boundary is insulated, the paper's natural
+condition. With q = -K_R grad T the weak form gains the boundary integrals
++ int h (T - T_bath) v ds and + int (q . n) v ds, evaluated at the new time level like the
+conduction term; time-dependent data are ``Parameter``s set before each solve.
+
 The thermo-elastic terms of eq. temp_evol (T ds/dC^e : dC^e/dt and T ds/dd dd/dt, from the
 entropy part 3 J^ph^(-1/3) K g_d ln J^e alpha(phi)) are an option (``thermoelastic=True``),
 off by default: with the representative-case parameters their power is about
@@ -29,7 +36,7 @@ the front, so they change T by far less than the discretization error while maki
 
 from __future__ import annotations
 
-from ngsolve import H1, CoefficientFunction, Grad, dx
+from ngsolve import H1, CoefficientFunction, Grad, Parameter, ds, dx
 
 from ..constitutive import entropy
 from .base import Context, Field, State, lumped_dx
@@ -47,15 +54,32 @@ class ThermalField(Field):
     couples = ("mechanics",)  # the thermo-elastic entropy
 
     def __init__(self, order: int = 1, dirichlet: str = "", thermoelastic: bool = False,
-                 lumped: bool = True):
+                 lumped: bool = True, convection=None, heat_flux=None):
+        """``convection``: region regex -> (h, T_bath) (a ``Convection``); ``heat_flux``:
+        region regex -> outward flux q . n [W/m^2]; values as ``Scene`` takes them."""
         self.order = order
         self.lumped = lumped
         self.dirichlet = dirichlet
         self.thermoelastic = thermoelastic
+        # region -> (h, boundary value); the values of f(t) live in Parameters
+        self.convection = {r: (c.h, _BoundaryValue(c.T_bath))
+                           for r, c in (convection or {}).items()}
+        self.heat_flux = {r: _BoundaryValue(q) for r, q in (heat_flux or {}).items()}
 
     @classmethod
     def from_scene(cls, scene) -> "ThermalField":
-        return cls(dirichlet="|".join(scene.temperature), thermoelastic=scene.thermoelastic)
+        return cls(dirichlet="|".join(scene.temperature), thermoelastic=scene.thermoelastic,
+                   convection=getattr(scene, "convection", None),
+                   heat_flux=getattr(scene, "heat_flux", None))
+
+    def before_solve(self, store, ctx: Context) -> bool:
+        """Set the time-dependent bath temperatures and fluxes to the new time level."""
+        t = ctx.time.Get()
+        for _, value in self.convection.values():
+            value.at(t)
+        for value in self.heat_flux.values():
+            value.at(t)
+        return True
 
     @classmethod
     def inactive_value(cls, symbol: str, ctx: Context):
@@ -93,8 +117,32 @@ class ThermalField(Field):
             old_entropy = old.combine(lambda level: self._entropy(level, ctx))
             latent = T * (self._entropy(state, ctx) - old_entropy) / ctx.dt * v
             terms["latent"] = (latent, local)
+        for k, (region, (h, T_bath)) in enumerate(self.convection.items()):
+            terms[f"convection:{region}" if k else "convection"] = (
+                h * (T - T_bath.cf) * v, ds(region))
+        for k, (region, q) in enumerate(self.heat_flux.items()):
+            terms[f"heat_flux:{region}" if k else "heat_flux"] = (q.cf * v, ds(region))
         return terms
 
     def scale(self, symbol: str, ctx: Context) -> float:
         return ctx.material.thermal.T_m
 
+
+
+class _BoundaryValue:
+    """A boundary value of a form: a number or CF as it is, ``f(t)`` through a Parameter
+    that :meth:`at` sets (PiecewiseLinear tables and plain callables alike)."""
+
+    def __init__(self, value):
+        self.function = None
+        if callable(value) and not isinstance(value, CoefficientFunction):
+            self.function = value
+            self.cf = Parameter(float(value(0.0)))
+        elif isinstance(value, CoefficientFunction):
+            self.cf = value
+        else:
+            self.cf = Parameter(float(value))
+
+    def at(self, t: float) -> None:
+        if self.function is not None:
+            self.cf.Set(float(self.function(t)))
