@@ -11,7 +11,7 @@ sent_mesh            Single-edge-notched tension specimen (Miehe et al. 2010) wi
                      true zero-width slit and a refined band along the crack path.
 square_annulus_mesh  Square annulus of Case III, centred at the origin.
 kidney_mesh          Smooth bean (kidney-like) shape of Case IV, centred at the origin.
-read_gmsh            Import a Gmsh .msh (2.2 or 4.x, ASCII or binary) with names.
+read_gmsh            Import a 2D or 3D Gmsh .msh (2.2 or 4.x, ASCII or binary) with names.
 boundary_names       Names of the boundary regions of a mesh.
 check_boundaries     Raise a ValueError when a requested name / regex matches nothing.
 """
@@ -405,12 +405,14 @@ def _ascii_node_count(path, version):
 
 
 def read_gmsh(path):
-    """Read a 2D Gmsh mesh, with physical-group names as boundary and material names.
+    """Read a 2D or 3D Gmsh mesh, with physical-group names as boundary and material names.
 
-    MSH 2.2 ASCII files go straight to ``netgen.read_gmsh.ReadGmsh``; other
-    versions (4.x) and binary files are first converted with meshio to a
-    temporary MSH 2.2 ASCII file.  Elements are straight-sided (no geometry to
-    curve); second-order Gmsh elements are accepted by ReadGmsh.
+    A file with volume elements (tetrahedra, hexahedra, prisms, pyramids) is a 3D mesh whose
+    boundaries are its named surface elements (triangles, quads); otherwise a planar 2D
+    mesh whose boundaries are its named lines.  MSH 2.2 ASCII files go straight to
+    ``netgen.read_gmsh.ReadGmsh``; other versions (4.x) and binary files are first
+    converted with meshio to a temporary MSH 2.2 ASCII file.  Elements are straight-sided
+    (no geometry to curve); second-order Gmsh elements are accepted by ReadGmsh.
 
     Parameters
     ----------
@@ -420,12 +422,14 @@ def read_gmsh(path):
     Returns
     -------
     ngsolve.Mesh
+        ``mesh.dim`` 2 or 3.
 
     Raises
     ------
     ValueError
-        Naming the file, if it is missing or unreadable, has no 2D elements, is
-        3D, or its boundary (line) elements lack named physical groups.
+        Naming the file, if it is missing or unreadable, has no 2D (or 3D) elements, is a
+        non-planar surface mesh, or its boundary elements (lines in 2D, surfaces in 3D) or
+        elements lack named physical groups.
     """
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -445,31 +449,34 @@ def read_gmsh(path):
 
     types = [blk.type for blk in m.cells]
     n2d = sum(len(blk.data) for blk in m.cells if blk.type in _CELLS_2D)
-    if any(t in _CELLS_3D for t in types):
-        raise ValueError(f"read_gmsh: {path!r} contains 3D elements; ngcryo needs a 2D mesh")
-    if len(m.points) == 0 or n2d == 0:
-        raise ValueError(f"read_gmsh: {path!r} is an empty mesh (no triangles or quads; "
-                         f"cell types found: {types})")
-    if m.points.shape[1] > 2 and np.any(np.abs(m.points[:, 2]) > 0):
-        raise ValueError(f"read_gmsh: {path!r} is not planar (z != 0)")
+    n3d = sum(len(blk.data) for blk in m.cells if blk.type in _CELLS_3D)
+    mesh_dim = 3 if n3d else 2
+    if len(m.points) == 0 or n2d + n3d == 0:
+        raise ValueError(f"read_gmsh: {path!r} is an empty mesh (no triangles, quads or "
+                         f"volume elements; cell types found: {types})")
+    if mesh_dim == 2 and m.points.shape[1] > 2 and np.any(np.abs(m.points[:, 2]) > 0):
+        raise ValueError(f"read_gmsh: {path!r} is not planar (z != 0) and has no volume "
+                         "elements")
     names = {(int(v[1]), int(v[0])): k for k, v in m.field_data.items()}  # (dim, tag) -> name
     phys = m.cell_data.get("gmsh:physical")
     if phys is None:
         raise ValueError(f"read_gmsh: {path!r} has no physical groups")
-    line_tags = set()
+    boundary_tags = set()
     for blk, tags in zip(m.cells, phys):
-        dim = 1 if blk.type in _CELLS_1D else 2 if blk.type in _CELLS_2D else None
-        if dim is None:
+        dim = (1 if blk.type in _CELLS_1D else 2 if blk.type in _CELLS_2D
+               else 3 if blk.type in _CELLS_3D else None)
+        if dim is None or dim < mesh_dim - 1:  # points; edges of a 3D mesh
             continue
         missing = sorted({int(t) for t in tags} - {t for d, t in names if d == dim})
         if missing:
             raise ValueError(f"read_gmsh: {path!r}: {blk.type} elements in physical groups "
                              f"{missing} that have no name ($PhysicalNames)")
-        if dim == 1:
-            line_tags.update(int(t) for t in tags)
-    if not line_tags:
-        raise ValueError(f"read_gmsh: {path!r} has no boundary (line) elements in named "
-                         "physical groups; add physical curves with names in Gmsh")
+        if dim == mesh_dim - 1:
+            boundary_tags.update(int(t) for t in tags)
+    if not boundary_tags:
+        what, groups = ("line", "curves") if mesh_dim == 2 else ("surface", "surfaces")
+        raise ValueError(f"read_gmsh: {path!r} has no boundary ({what}) elements in named "
+                         f"physical groups; add physical {groups} with names in Gmsh")
 
     from netgen.read_gmsh import ReadGmsh
 

@@ -287,6 +287,44 @@ def test_read_gmsh_round_trip(tmp_path):
         assert length(mesh, "vertical") == pytest.approx(2e-3, rel=1e-12)
 
 
+@pytest.mark.parametrize("binary", [False, True])
+def test_read_gmsh_3d_box_with_two_regions(binary, tmp_path):
+    """A 3D MSH 2.2 file (56 tetrahedra of a 2 x 1 x 1 mm box, two volume groups, named
+    faces), as shipped and rewritten by meshio as binary (read through the conversion
+    path), reads as a 3D mesh with its physical names, volumes and face areas."""
+    import meshio
+
+    path = GEOMETRIES / "box_two_regions_v22.msh"
+    if binary:
+        meshio.write(tmp_path / "box_binary.msh", meshio.read(path), file_format="gmsh22",
+                     binary=True)
+        path = tmp_path / "box_binary.msh"
+    mesh = read_gmsh(path)
+    assert (mesh.dim, mesh.ne) == (3, 56)
+    assert set(boundary_names(mesh)) == {"cold", "warm", "wall"}
+    assert set(mesh.GetMaterials()) == {"tissue", "medium"}
+    assert Integrate(1, mesh) == pytest.approx(2e-9, rel=1e-12)
+    for region in ("tissue", "medium"):
+        assert Integrate(1, mesh, definedon=mesh.Materials(region)) == pytest.approx(
+            1e-9, rel=1e-12)
+    for name, area in (("cold", 1e-6), ("warm", 1e-6), ("wall", 8e-6)):
+        assert Integrate(1, mesh, definedon=mesh.Boundaries(name)) == pytest.approx(
+            area, rel=1e-12)
+
+
+def test_read_gmsh_3d_needs_named_surfaces(tmp_path):
+    """A 3D file without its surface elements is refused, naming the file."""
+    text = (GEOMETRIES / "box_two_regions_v22.msh").read_text()
+    el = text.index("$Elements\n")
+    body = text[el:].split("\n")
+    keep = [ln for ln in body[2:] if ln.split()[1:2] == ["4"]]  # tetrahedra only
+    no_faces = tmp_path / "nofaces.msh"
+    no_faces.write_text(text[:el] + "$Elements\n" + f"{len(keep)}\n" + "\n".join(keep)
+                        + "\n$EndElements\n")
+    with pytest.raises(ValueError, match=r"nofaces.msh.*no boundary \(surface\) elements"):
+        read_gmsh(no_faces)
+
+
 def test_read_gmsh_errors(tmp_path):
     """read_gmsh raises ValueError naming the file for missing / unnamed / empty meshes."""
     with pytest.raises(ValueError, match="nope.msh.*does not exist"):
