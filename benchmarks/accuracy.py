@@ -1,6 +1,6 @@
 """Case I damage against mesh size, for the candidate causes of its mesh dependence.
 
-    python -m benchmarks.accuracy diagnose [--grid short|full|l|beta|time|all] [--out benchmarks/results]
+    python -m benchmarks.accuracy diagnose [--grid short|full|l|beta|fine|time|all] [--out benchmarks/results]
     python -m benchmarks.accuracy report [--out benchmarks/results] [--write docs/accuracy.md]
     python -m benchmarks.accuracy strip [--out benchmarks/results]
 
@@ -40,6 +40,9 @@ VARIANTS = {
     "pressure, 9-point history": ("pressure", 0.0, 0.0, 2),
     "pressure, graded, l = 1 mm": ("pressure", 1.5, 0.0, 4, {"l": 1e-3}),
     "pressure, graded, beta x 16": ("pressure", 1.5, 0.0, 4, {"beta": 16 * 4e-3}),
+    # the lower-left quarter of the graded n x n mesh with symmetry conditions on its cuts
+    # (Case I is symmetric about both mid-lines): the same mesh there, a quarter of the cost
+    "pressure, graded, quarter": ("pressure", 1.5, 0.0, 4),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
@@ -55,6 +58,8 @@ GRIDS = {
     "l": [("pressure, graded, l = 1 mm", n, 34.2) for n in (16, 32)],
     # a front 4x wider (sqrt(16)): does the whole-run sequence then converge?
     "beta": [("pressure, graded, beta x 16", n, 34.2) for n in (16, 32, 64)],
+    # the finest graded levels, on the symmetric quarter (tests/test_quarter_symmetry.py)
+    "fine": [("pressure, graded, quarter", 256, 34.2), ("pressure, graded, quarter", 512, 12.0)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
@@ -134,6 +139,29 @@ def _key(variant: str, n: int, end: float) -> str:
     return f"{variant.replace(', ', '-').replace(' ', '')}_n{n}_t{end:g}"
 
 
+def quarter_scene(scene, n: int, grading: float):
+    """Case I's ``scene`` on the lower-left quarter [0, L/2]^2 of the graded n x n mesh
+    (n even): cold edges left and bottom, symmetry on the cuts (u_1 = 0 on x = L/2,
+    u_2 = 0 on y = L/2, no heat flux: the natural conditions of T, phi and d), no pins."""
+    from ngsolve import Mesh
+    from ngsolve.meshes import MakeStructured2DMesh
+
+    from ngcryo.cases import L_R, T_COLD
+    from ngcryo.geometry import MATERIAL, edge_grading
+    from ngcryo.scene import DisplacementBC
+
+    if n % 2:
+        raise ValueError(f"quarter: n = {n}: must be even")
+    f = edge_grading(grading)
+    mesh = MakeStructured2DMesh(quads=True, nx=n // 2, ny=n // 2,
+                                mapping=lambda x, y: (L_R * f(x / 2), L_R * f(y / 2)))
+    mesh.ngmesh.SetMaterial(1, MATERIAL)
+    return dataclasses.replace(scene, mesh=Mesh(mesh.ngmesh),
+                               temperature={"left|bottom": T_COLD},
+                               displacement=(DisplacementBC("right", 0, 0.0),
+                                             DisplacementBC("top", 1, 0.0)), pins=())
+
+
 def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
     ``time_factor`` scales the substep cap and the damage increment."""
@@ -155,6 +183,8 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
                              case.scene.time_step.target_change["d"] * time_factor)
+    if variant.endswith("quarter"):
+        case.scene = quarter_scene(case.scene, n, grading)
     # the history rule is fixed by the simulation (2 x the displacement order): swapped here
     ngcryo.simulation.DamageField = lambda **_: DamageField(history_order=history_order)
     try:
@@ -326,7 +356,7 @@ def main(argv=None) -> int:
                                 description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("diagnose")
-    d.add_argument("--grid", choices=("short", "full", "l", "beta", "time", "all"),
+    d.add_argument("--grid", choices=("short", "full", "l", "beta", "fine", "time", "all"),
                    default="short")
     d.add_argument("--out", default=str(HERE / "results"))
     r = sub.add_parser("report")
