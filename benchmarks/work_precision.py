@@ -1,0 +1,205 @@
+"""Case I's max d and crack energy against run time: uniform, edge-graded and front-adaptive
+meshes, each on a sequence of levels, timed in one run of this command.
+
+    python -m benchmarks.work_precision run [--end-time 3] [--out benchmarks/results]
+    python -m benchmarks.work_precision report [--end-time 3] [--out benchmarks/results]
+
+``run`` runs every (method, level) of ``LEVELS`` that is not yet stored, one after the
+other in this process, and stores one JSON record per run in
+``<out>/work-precision-case1-<T>s/`` (a killed run resumes). Wall times are only compared
+within one ``run``: the records carry its ``batch`` id, and ``report`` uses the newest
+complete batch, so its time ratios come from one run on one machine state.
+
+``report`` takes as the reference the Richardson limit of the finest graded levels found in
+``<out>/case1-diagnosis/`` (``python -m benchmarks.accuracy diagnose --grid full`` and
+``--grid fine``) at the window's end, writes ``work-precision-case1-<T>s.json`` (errors and ratios) and the figure
+``work-precision-case1-<T>s.png``, and prints the table.
+
+All runs use the case's default time-step control; the time error of that control is
+measured separately (``python -m benchmarks.accuracy diagnose --grid time``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+#: method -> levels: cells per side (uniform, graded quads, beta 1.5) or the front cell size
+#: [m] of the adaptive triangles (base: 16 x 16 graded, cut in triangles)
+LEVELS = {"uniform": (16, 32, 64), "graded": (16, 32, 64),
+          "adaptive": (400e-6, 200e-6, 100e-6)}
+GRADING = 1.5
+ADAPTIVE_BASE = 16
+
+
+def _folder(out: Path, end: float) -> Path:
+    return out / f"work-precision-case1-{end:g}s"
+
+
+def _key(method: str, level) -> str:
+    return f"{method}_{level:g}"
+
+
+def _crack_energy(sim) -> float:
+    from ngsolve import Grad, Integrate
+
+    from ngcryo.constitutive import crack_density
+
+    d = sim.store.gf["d"]
+    return float(Integrate(crack_density(d, Grad(d), sim.scene.material.damage), sim.mesh,
+                           order=4))
+
+
+def one_run(method: str, level, end: float) -> dict:
+    """Case I to ``end`` with ``method`` at ``level``: max d, Gamma, cells, steps, wall."""
+    from ngsolve import TaskManager
+
+    from ngcryo import Simulation
+    from ngcryo.adaptivity import AdaptiveRun, AdaptOptions
+    from ngcryo.cases import L_R, case1
+    from ngcryo.geometry import square_mesh
+
+    t0 = time.perf_counter()
+    cells = []
+    with TaskManager():
+        if method == "adaptive":
+            case = case1(n=ADAPTIVE_BASE, grading=GRADING, end_time=end)
+            base = square_mesh(L_R, n=ADAPTIVE_BASE, grading=GRADING, quads=False)
+            runner = AdaptiveRun(dataclasses.replace(case.scene, mesh=base),
+                                 AdaptOptions(h_front=float(level)))
+            for _ in runner.steps():
+                cells.append(runner.sim.mesh.ne)
+            sim = runner.sim
+            adaptations = len(runner.adaptations)
+            adapt_wall = float(sum(a[2] for a in runner.adaptations))
+        else:
+            case = case1(n=int(level), grading=GRADING if method == "graded" else 0.0,
+                         end_time=end)
+            sim = Simulation(case.scene)
+            for _ in sim.steps():
+                cells.append(sim.mesh.ne)
+            adaptations, adapt_wall = 0, 0.0
+    wall = time.perf_counter() - t0
+    return {"method": method, "level": level, "end_time": end,
+            "d_max": float(np.max(sim.store.gf["d"].vec.FV().NumPy())),
+            "crack_energy": _crack_energy(sim), "steps": sim.step_count,
+            "cells_mean": float(np.mean(cells)), "cells_max": int(np.max(cells)),
+            "adaptations": adaptations, "adaptation_wall": adapt_wall, "wall": wall}
+
+
+def run(end: float, out: Path) -> None:
+    folder = _folder(out, end)
+    folder.mkdir(parents=True, exist_ok=True)
+    batch_file = folder / "batch"
+    batch = batch_file.read_text().strip() if batch_file.exists() else uuid.uuid4().hex[:8]
+    batch_file.write_text(batch)
+    for method, levels in LEVELS.items():
+        for level in levels:
+            path = folder / f"{_key(method, level)}.json"
+            if path.exists():
+                continue
+            result = dict(one_run(method, level, end), batch=batch)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(result))
+            tmp.replace(path)
+            print(f"{method:9s} {level:<8g} max d {result['d_max']:.5f}  Gamma "
+                  f"{result['crack_energy']:.4e}  cells {result['cells_mean']:.0f}  "
+                  f"steps {result['steps']}  wall {result['wall']:.0f} s", flush=True)
+    batch_file.unlink()  # the batch is complete: the next run starts a new one
+
+
+def reference(out: Path, end: float) -> dict:
+    """Richardson limit of max d at ``end`` from the finest three graded levels stored by
+    ``python -m benchmarks.accuracy diagnose --grid full`` and ``--grid fine`` (the finest
+    on the symmetric quarter)."""
+    from ngcryo.convergence import richardson
+
+    diag = out / "case1-diagnosis"
+    by_n = {}
+    for path in sorted(diag.glob("pressure-graded*_n*_t*.json")):
+        data = json.loads(path.read_text())
+        if data["variant"] not in ("pressure, graded", "pressure, graded, quarter") or \
+                data["end_time"] + 1e-12 < end or data.get("time_factor", 1.0) != 1.0:
+            continue
+        t = np.array([s[0] for s in data["series"]])
+        d = np.array([s[1] for s in data["series"]])
+        by_n[data["n"]] = (float(np.interp(end, t, d)), path.name)
+    if len(by_n) < 3:
+        raise SystemExit(f"reference: need three graded levels to t = {end:g} s in {diag}")
+    finest = sorted(by_n)[-3:]
+    est = richardson([by_n[n][0] for n in finest])
+    return {"levels": finest, "values": [by_n[n][0] for n in finest],
+            "files": [by_n[n][1] for n in finest], **est}
+
+
+def report(end: float, out: Path) -> str:
+    from ngcryo.io.plots import figure, save_figure
+
+    folder = _folder(out, end)
+    records = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    if not records:
+        raise SystemExit(f"no records in {folder}: run python -m benchmarks.work_precision run")
+    batches = {}
+    for r in records:
+        batches.setdefault(r["batch"], []).append(r)
+    complete = [b for b in batches.values()
+                if len(b) == sum(len(v) for v in LEVELS.values())]
+    records = complete[-1] if complete else max(batches.values(), key=len)
+    ref = reference(out, end)
+    limit = ref["limit"]
+    base = next((r["wall"] for r in records if r["method"] == "graded"
+                 and r["level"] == LEVELS["graded"][0]), records[0]["wall"])
+    rows = []
+    for r in records:
+        rows.append(dict(r, error=(r["d_max"] - limit) / limit, time_ratio=r["wall"] / base))
+    lines = ["| method | level | cells (mean) | steps | max d | error vs limit | time (x graded "
+             f"{LEVELS['graded'][0]}²) |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        level = f"{r['level'] * 1e6:g} µm" if r["method"] == "adaptive" else f"{r['level']}²"
+        lines.append(f"| {r['method']} | {level} | {r['cells_mean']:.0f} | {r['steps']} | "
+                     f"{r['d_max']:.5f} | {100 * r['error']:+.1f} % | {r['time_ratio']:.2f} |")
+    lines.append(f"\nReference: max d at t = {end:g} s, Richardson limit {limit:.5f} of graded "
+                 f"{ref['levels']} (order {ref['order'] or float('nan'):.2f}).")
+    table = "\n".join(lines)
+    (out / f"work-precision-case1-{end:g}s.json").write_text(json.dumps(
+        {"end_time": end, "reference": ref, "rows": rows}, indent=1))
+    fig, ax = figure((5.5, 4.0))
+    for method, marker in (("uniform", "o"), ("graded", "s"), ("adaptive", "^")):
+        pts = sorted((r["time_ratio"], abs(r["error"])) for r in rows if r["method"] == method)
+        if pts:
+            ax.loglog(*zip(*pts), marker=marker, label=method)
+    ax.set_xlabel(f"run time / graded {LEVELS['graded'][0]}² run (same batch)")
+    ax.set_ylabel(f"|max d error| at t = {end:g} s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    save_figure(fig, out / f"work-precision-case1-{end:g}s.png")
+    return table
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.work_precision",
+                                description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    for name in ("run", "report"):
+        s = sub.add_parser(name)
+        s.add_argument("--end-time", type=float, default=3.0)
+        s.add_argument("--out", default=str(HERE / "results"))
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    if args.command == "run":
+        run(args.end_time, out)
+    else:
+        print(report(args.end_time, out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
