@@ -2,7 +2,7 @@
 
 CI size: the paper's spacing (n = 400 cells over L_R, 12.5 um) and half of it, on the
 planar-symmetric strip (see ``ngcryo.validation.stefan``); full size with
-``ngcryo validate stefan --full``.
+``ngcryo validate stefan --full``. The same front in a 3D bar of tetrahedra (``dim=3``).
 """
 
 import pytest
@@ -74,3 +74,18 @@ def test_full_size_converged_and_within_tolerance():
     assert abs(fine[1e-6]["front"][-1] / coarse["front"][-1] - 1.0) < 2e-3
     for M, r in fine.items():
         assert abs(r["front"][-1] / r["neumann"][-1] - 1.0) < TOLERANCE[1.0], M
+
+
+def test_front_in_a_3d_bar_matches_neumann_and_the_2d_strip():
+    """ngcryo shall move the planar front of paper §4.3 in 3D as in 2D: on a bar of
+    100 x 1 x 1 hexahedral cells split into 600 tetrahedra (M = 1e-6, dt = 0.4 s) the
+    phi = 0.5 front is within ``TOLERANCE`` of the Neumann solution at every tau, and within
+    1e-5 (relative) of the 2D strip with the same spacing and steps (measured: 2e-7; the
+    heat and Allen--Cahn equations are the same 1D problem on both meshes, with lumped P1
+    terms)."""
+    bar = run_stefan(1e-6, 100, 0.4, TAUS, dim=3)
+    strip = run_stefan(1e-6, 100, 0.4, TAUS)
+    assert bar["steps"] == strip["steps"]
+    for tau, s, s_exact, s_2d in zip(bar["tau"], bar["front"], bar["neumann"], strip["front"]):
+        assert abs(s / s_exact - 1.0) < TOLERANCE[round(tau, 2)], (tau, s, s_exact)
+        assert abs(s / s_2d - 1.0) < 1e-5, (tau, s, s_2d)
