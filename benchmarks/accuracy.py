@@ -59,7 +59,7 @@ GRIDS = {
     # a front 4x wider (sqrt(16)): does the whole-run sequence then converge?
     "beta": [("pressure, graded, beta x 16", n, 34.2) for n in (16, 32, 64)],
     # the finest graded levels, on the symmetric quarter (tests/test_quarter_symmetry.py)
-    "fine": [("pressure, graded, quarter", 256, 34.2), ("pressure, graded, quarter", 512, 12.0)],
+    "fine": [("pressure, graded, quarter", 256, 34.2), ("pressure, graded, quarter", 512, 3.0)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
