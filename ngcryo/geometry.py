@@ -11,6 +11,8 @@ sent_mesh            Single-edge-notched tension specimen (Miehe et al. 2010) wi
                      true zero-width slit and a refined band along the crack path.
 square_annulus_mesh  Square annulus of Case III, centred at the origin.
 kidney_mesh          Smooth bean (kidney-like) shape of Case IV, centred at the origin.
+kidney_solid_mesh    3D kidney-like solid (ellipsoid with a hilum), centred at the origin.
+cryovial_mesh        3D liquid column of a cryovial (a cylinder with named faces).
 read_gmsh            Import a 2D or 3D Gmsh .msh (2.2 or 4.x, ASCII or binary) with names.
 boundary_names       Names of the boundary regions of a mesh.
 check_boundaries     Raise a ValueError when a requested name / regex matches nothing.
@@ -36,6 +38,8 @@ __all__ = [
     "sent_mesh",
     "square_annulus_mesh",
     "kidney_mesh",
+    "kidney_solid_mesh",
+    "cryovial_mesh",
     "read_gmsh",
     "boundary_names",
     "check_boundaries",
@@ -358,6 +362,95 @@ def kidney_mesh(side, maxh=None, curve_order=2):
     if curve_order and curve_order > 1:
         mesh.Curve(int(curve_order))
     return mesh
+
+
+# --------------------------------------------------------------------------- 3D solids
+#: semi-axes of the 3D kidney's ellipsoid over its length (a human kidney ~ 11 x 6 x 3 cm)
+KIDNEY_SOLID_SEMI_AXES = (0.5, 0.5 / KIDNEY_ASPECT, 0.136)
+#: the hilum: a sphere of this radius (over the length) reaching this deep into the top
+KIDNEY_SOLID_HILUM = (0.2, 0.1)
+
+
+def _solid_mesh(shape, maxh, curve_order):
+    mesh = Mesh(occ.OCCGeometry(shape).GenerateMesh(maxh=maxh))
+    if curve_order and curve_order > 1:
+        mesh.Curve(int(curve_order))
+    return mesh
+
+
+def kidney_solid_mesh(side, maxh=None, curve_order=2):
+    """3D kidney-like solid centred at the origin: an ellipsoid with a spherical hilum.
+
+    The ellipsoid has semi-axes (0.5, 0.2778, 0.136) side along (X, Y, Z)
+    (``KIDNEY_SOLID_SEMI_AXES``: length : width : thickness = 11 : 6.1 : 3, a human
+    kidney's 11 x 6 x 3 cm, with the 2D kidney's aspect 1.8 in the main plane). The hilum
+    is the part inside a sphere of radius 0.2 side centred on the Y axis, placed so that
+    it cuts 0.1 side into the ellipsoid's top (``KIDNEY_SOLID_HILUM``):
+
+    * length (X extent) = side, thickness (Z) = 0.272 side, Y from -0.2778 side to
+      0.2625 side (the tops of the two lobes beside the hilum);
+    * the hilum's bottom at (0, 0.178 side, 0) (the 2D kidney's: 0.173 side);
+    * volume 0.07653 side^3 (OCC, exact geometry; the ellipsoid alone 0.07912 side^3).
+
+    For side = 10 mm: 10 x 5.6 x 2.7 mm. Netgen refines by curvature: about 2,000
+    tetrahedra at maxh up to side/5 (meshing ~3 s).
+
+    Parameters
+    ----------
+    side : float
+        Kidney length [m].
+    maxh : float, optional
+        Element size; default ``side / 10``.
+    curve_order : int
+        Order of the curved boundary (``mesh.Curve``); 1 keeps straight edges.
+
+    Returns
+    -------
+    ngsolve.Mesh
+        3D, boundary ``"outer"``; material ``"solid"``.
+    """
+    side = _positive("side", side)
+    maxh = side / 10 if maxh is None else _positive("maxh", maxh)
+    a, b, c = (side * f for f in KIDNEY_SOLID_SEMI_AXES)
+    radius, depth = (side * f for f in KIDNEY_SOLID_HILUM)
+    body = occ.Ellipsoid(occ.Axes(occ.Pnt(0, 0, 0), n=occ.X, h=occ.Y), a, b, c)
+    shape = body - occ.Sphere(occ.Pnt(0, b - depth + radius, 0), radius)
+    shape.faces.name = "outer"
+    shape.solids.name = MATERIAL
+    return _solid_mesh(shape, maxh, curve_order)
+
+
+def cryovial_mesh(radius=5e-3, height=12.7e-3, maxh=None, curve_order=2):
+    """3D liquid column in a cryovial: a cylinder on the X_3 axis, X_3 in [0, height].
+
+    The defaults are 1 mL in a 2 mL cryovial of 10 mm inner diameter (radius 5 mm, fill
+    height 1e-6 m^3 / (pi (5 mm)^2) = 12.7 mm). A sample in a bath or freezer is cooled
+    through its ``wall`` and ``bottom`` by a heat-transfer coefficient
+    (``ngcryo.scene.Convection``); ``top`` is the free surface.
+
+    Parameters
+    ----------
+    radius, height : float
+        Inner radius and fill height [m].
+    maxh : float, optional
+        Element size; default ``radius / 2``.
+    curve_order : int
+        Order of the curved boundary (``mesh.Curve``); 1 keeps straight edges.
+
+    Returns
+    -------
+    ngsolve.Mesh
+        3D, boundaries ``"bottom"`` (X_3 = 0), ``"top"`` (X_3 = height) and ``"wall"``;
+        material ``"solid"``.
+    """
+    radius, height = _positive("radius", radius), _positive("height", height)
+    maxh = radius / 2 if maxh is None else _positive("maxh", maxh)
+    shape = occ.Cylinder(occ.Pnt(0, 0, 0), occ.Z, r=radius, h=height)
+    shape.faces.name = "wall"
+    shape.faces.Min(occ.Z).name = "bottom"
+    shape.faces.Max(occ.Z).name = "top"
+    shape.solids.name = MATERIAL
+    return _solid_mesh(shape, maxh, curve_order)
 
 
 def refine_uniformly(mesh, times: int, curve_order: int | None = None):

@@ -1,4 +1,5 @@
-"""Tests for ngcryo.geometry: areas, boundary names and lengths, slit, Gmsh import."""
+"""Tests for ngcryo.geometry: areas, volumes, boundary names and lengths, slit, 3D solids,
+Gmsh import."""
 
 from pathlib import Path
 
@@ -9,9 +10,11 @@ from ngsolve import BND, Integrate
 from ngcryo.geometry import (
     boundary_names,
     check_boundaries,
+    cryovial_mesh,
     kidney_curve,
     kidney_face,
     kidney_mesh,
+    kidney_solid_mesh,
     read_gmsh,
     sent_mesh,
     square_annulus_mesh,
@@ -26,10 +29,11 @@ def length(mesh, name):
     return Integrate(1, mesh, BND, definedon=mesh.Boundaries(name))
 
 
-def contains(mesh, x, y):
-    """True if (x, y) lies in the mesh (NGSolve raises / gives nr -1 outside)."""
+def contains(mesh, *point):
+    """True if the point (x, y[, z]) lies in the mesh (NGSolve raises / gives nr -1
+    outside)."""
     try:
-        return mesh(x, y).nr >= 0
+        return mesh(*point).nr >= 0
     except Exception:
         return False
 
@@ -228,6 +232,39 @@ def test_kidney_dimensions_and_centre(kidney):
     kidney(xs, np.zeros_like(xs))  # line profile along X2 = 0 does not raise
     assert all(contains(kidney, xi, 0) for xi in xs[::7])
     assert not contains(kidney, 0, 0.2 * LR)  # inside the hilum notch = outside the solid
+
+
+# ------------------------------------------------------------------ 3D solids
+def test_kidney_solid_dimensions():
+    """The 3D kidney (maxh side/5, 2,000 tetrahedra): its volume is the OCC volume
+    0.07653 side^3 (curved P2 boundary), its extents the documented ones, the hilum a
+    notch in the top face at X = 0."""
+    side = 10e-3
+    mesh = kidney_solid_mesh(side, maxh=side / 5)
+    assert mesh.dim == 3 and 1000 < mesh.ne < 3000
+    assert set(boundary_names(mesh)) == {"outer"} and mesh.GetMaterials() == ("solid",)
+    assert Integrate(1, mesh) == pytest.approx(0.076529 * side**3, rel=1e-4)
+    pts = np.array([v.point for v in mesh.vertices]) / side
+    np.testing.assert_allclose(pts.min(axis=0), [-0.5, -0.2778, -0.136], atol=3e-3)
+    np.testing.assert_allclose(pts.max(axis=0), [0.5, 0.2625, 0.136], atol=3e-3)
+    assert contains(mesh, 0.0, 0.17 * side, 0.0)
+    assert not contains(mesh, 0.0, 0.19 * side, 0.0)  # in the hilum
+
+
+def test_cryovial_dimensions():
+    """1 mL in a 2 mL cryovial: radius 5 mm, fill 12.7 mm; volume and face areas within
+    1e-3 of the cylinder's (curved P2 wall), the faces named bottom, top, wall."""
+    mesh = cryovial_mesh()
+    r, h = 5e-3, 12.7e-3
+    assert mesh.dim == 3 and set(boundary_names(mesh)) == {"bottom", "top", "wall"}
+    assert Integrate(1, mesh) == pytest.approx(np.pi * r * r * h, rel=1e-3)
+    for name, area in (("bottom", np.pi * r * r), ("top", np.pi * r * r),
+                       ("wall", 2 * np.pi * r * h)):
+        assert Integrate(1, mesh, definedon=mesh.Boundaries(name)) == pytest.approx(
+            area, rel=1e-3)
+    pts = np.array([v.point for v in mesh.vertices])
+    assert pts[:, 2].min() == pytest.approx(0.0, abs=1e-12)
+    assert pts[:, 2].max() == pytest.approx(h, rel=1e-12)
 
 
 # ------------------------------------------------------------------ gmsh
