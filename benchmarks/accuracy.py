@@ -244,11 +244,13 @@ def diagnose(grid: str, out: Path) -> None:
 
 
 def _d_at(run: dict, t: float) -> float:
-    """max d at time t of a stored run (its steps hit the output instants)."""
-    for time_, d in run["series"]:
-        if time_ >= t * (1 - 1e-9):
-            return d
-    raise ValueError(f"run {run['variant']} n={run['n']} ends before t = {t}")
+    """max d at time t of a stored run: its value at a step that ends at t, else linear in
+    time between the steps around t."""
+    times = np.array([s[0] for s in run["series"]])
+    values = np.array([s[1] for s in run["series"]])
+    if t > times[-1] * (1 + 1e-9):
+        raise ValueError(f"run {run['variant']} n={run['n']} ends before t = {t}")
+    return float(np.interp(t, times, values))
 
 
 #: stored ``ngcryo converge`` results (``convergence.json`` copied here) and their commands
@@ -311,6 +313,8 @@ def report(out: Path) -> str:
                       " | last change | observed order | limit estimate | location of max d "
                       "(finest) |", "|---|---|---|---|---|---|---|---|---|"]
             for variant in VARIANTS:
+                if variant.endswith("quarter"):  # (in the reference table)
+                    continue
                 sel = sorted((r for r in runs if r["variant"] == variant and
                               r["end_time"] == end), key=lambda r: r["n"])
                 if not sel:
@@ -333,6 +337,47 @@ def report(out: Path) -> str:
                  "measurement): " + ", ".join(
         f"{r['variant']} {r['n']}² to {r['end_time']:g} s: {r['wall']:.0f}"
         for r in sorted(runs, key=lambda r: (r["end_time"], r["variant"], r["n"]))))
+    return "\n".join(lines)
+
+
+#: instants [s] of the reference table
+REFERENCE_INSTANTS = (0.5, 1.0, 3.0, 12.0, 34.2)
+
+
+def report_reference(out: Path) -> str:
+    """The graded sequence with its finest levels (on the symmetric quarter): max d per
+    level at ``REFERENCE_INSTANTS``, the observed order and the Richardson limit of the
+    finest three, and the error of each level against that limit."""
+    from ngcryo.convergence import richardson
+
+    runs = [r for r in _stored(out) if r["variant"] in ("pressure, graded",
+                                                         "pressure, graded, quarter")
+            and r.get("time_factor", 1.0) == 1.0]
+    levels = sorted({r["n"] for r in runs})
+    lines = ["\n**Case I on edge-graded meshes (beta = 1.5), the finest levels on the symmetric "
+             "quarter: max d**\n",
+             "| t [s] | " + " | ".join(f"{n}²" for n in levels) + " | observed order | "
+             "limit | error of 32² | error of 128² |",
+             "|---|" + "---|" * (len(levels) + 4)]
+    for t in REFERENCE_INSTANTS:
+        by_n = {}
+        for r in runs:
+            if r["end_time"] + 1e-9 >= t:
+                by_n[r["n"]] = _d_at(r, t)
+        if len(by_n) < 2:
+            continue
+        cells = [f"{by_n[n]:.5f}" if n in by_n else "" for n in levels]
+        finest = sorted(by_n)[-3:]
+        rr = richardson([by_n[n] for n in finest])
+        if rr["reliable"]:
+            order, limit = f"{rr['order']:.2f} ({finest[0]}–{finest[-1]}²)", rr["limit"]
+            errors = [f"{(by_n[n] - limit) / limit:+.1%}" if n in by_n else ""
+                      for n in (32, 128)]
+            limit_text = f"{limit:.5f}"
+        else:
+            order, limit_text, errors = "not asymptotic", "", ["", ""]
+        lines.append(f"| {t:g} | " + " | ".join(cells) + f" | {order} | {limit_text} | "
+                     + " | ".join(errors) + " |")
     return "\n".join(lines)
 
 
@@ -363,7 +408,8 @@ def main(argv=None) -> int:
     r.add_argument("--out", default=str(HERE / "results"))
     r.add_argument("--write", default=None, metavar="PAGE",
                    help="replace the tables between the page's '<!-- accuracy:NAME -->' and "
-                        "'<!-- /accuracy:NAME -->' markers (NAME: mesh, time, converge)")
+                        "'<!-- /accuracy:NAME -->' markers (NAME: mesh, time, converge, "
+                        "reference)")
     st = sub.add_parser("strip")
     st.add_argument("--out", default=str(HERE / "results"))
     args = p.parse_args(argv)
@@ -373,7 +419,8 @@ def main(argv=None) -> int:
         print(strip(Path(args.out)))
     else:
         out = Path(args.out)
-        parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out)}
+        parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
+                 "reference": report_reference(out)}
         if args.write:
             write_tables(Path(args.write), parts)
         else:

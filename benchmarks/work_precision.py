@@ -131,7 +131,9 @@ def reference(out: Path, end: float) -> dict:
             continue
         t = np.array([s[0] for s in data["series"]])
         d = np.array([s[1] for s in data["series"]])
-        by_n[data["n"]] = (float(np.interp(end, t, d)), path.name)
+        lands = abs(data["end_time"] - end) <= 1e-9 * end  # (a run that ends at ``end``
+        if lands or data["n"] not in by_n or not by_n[data["n"]][2]:  # is preferred)
+            by_n[data["n"]] = (float(np.interp(end, t, d)), path.name, lands)
     if len(by_n) < 3:
         raise SystemExit(f"reference: need three graded levels to t = {end:g} s in {diag}")
     finest = sorted(by_n)[-3:]
