@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from ngsolve.meshes import MakeStructured2DMesh
+from ngsolve.meshes import MakeStructured2DMesh, MakeStructured3DMesh
 from scipy.optimize import brentq
 
 import ngcryo as nc
@@ -26,25 +26,33 @@ MATERIAL = nc.representative_cases()  # C_v = 1.71e6 J/(m^3 K), K_R = 1 W/(m K)
 C_V, K_R = MATERIAL.thermal.C_v, MATERIAL.thermal.K_R
 
 
-def _slab(n: int = 100):
-    """A strip [0, L] x [0, L/n] of n quadrilaterals: 1D in X_1 (top, bottom insulated)."""
-    return MakeStructured2DMesh(quads=True, nx=n, ny=1,
-                                mapping=lambda a, b: (SIDE * a, SIDE / n * b))
+#: names of the faces X_1 = 0 and X_1 = L of the slab meshes, by dimension
+FACES = {2: ("left", "right"), 3: ("back", "front")}
 
 
-def _run(times, dt, **kw):
+def _slab(n: int = 100, dim: int = 2):
+    """A strip [0, L] x [0, L/n] of n quadrilaterals, or (dim 3) a bar [0, L] x [0, L/n]^2
+    of 6 n tetrahedra: 1D in X_1, the other faces insulated."""
+    if dim == 2:
+        return MakeStructured2DMesh(quads=True, nx=n, ny=1,
+                                    mapping=lambda a, b: (SIDE * a, SIDE / n * b))
+    return MakeStructured3DMesh(hexes=False, nx=n, ny=1, nz=1,
+                                mapping=lambda a, b, c: (SIDE * a, SIDE / n * b, SIDE / n * c))
+
+
+def _run(times, dt, dim=2, **kw):
     """Thermal-only scene on the slab; T(X_1) at x = 0 and x = L at each of ``times``."""
-    mesh = _slab()
+    mesh = _slab(dim=dim)
     scene = nc.Scene(mesh=mesh, material=MATERIAL, physics=["thermal"], end_time=max(times),
                      dt=dt, initial={"T": T0}, output_times=tuple(times), **kw)
     sim = nc.Simulation(scene)
     out = {}
-    y = SIDE / 200
+    side = (SIDE / 200,) * (dim - 1)
     for info in sim.steps():
         for t in times:
             if abs(info.time - t) <= 1e-9 * t:
                 T = sim.store.gf["T"]
-                out[t] = (float(T(mesh(0.0, y))), float(T(mesh(SIDE, y))))
+                out[t] = (float(T(mesh(0.0, *side))), float(T(mesh(SIDE, *side))))
     return out
 
 
@@ -61,15 +69,17 @@ def slab_series(fourier: float, x_over_L: float, biot: float, terms: int = 60) -
     return total
 
 
-def test_slab_cooled_through_a_convective_face_matches_the_series_solution():
-    """Bi = h L / K = 1, 100 P1 cells, backward Euler at Fo = t K / (C_v L^2) steps of 1/1000:
-    theta = T - T_bath at both faces within 0.1 % of theta_0 of the series solution at
-    Fo = 0.1 and 0.5 (measured: at most 4e-4)."""
+@pytest.mark.parametrize("dim", [2, 3])
+def test_slab_cooled_through_a_convective_face_matches_the_series_solution(dim):
+    """Bi = h L / K = 1, 100 P1 cells (quadrilaterals, or tetrahedra of a 3D bar whose
+    convective face is made of triangles), backward Euler at Fo = t K / (C_v L^2) steps of
+    1/1000: theta = T - T_bath at both faces within 0.1 % of theta_0 of the series
+    solution at Fo = 0.1 and 0.5 (measured: at most 4e-4)."""
     biot = 1.0
     t_ref = C_V * SIDE**2 / K_R
     times = (0.1 * t_ref, 0.5 * t_ref)
-    out = _run(times, 1e-3 * t_ref,
-               convection={"right": Convection(h=biot * K_R / SIDE, T_bath=T_BATH)})
+    out = _run(times, 1e-3 * t_ref, dim=dim,
+               convection={FACES[dim][1]: Convection(h=biot * K_R / SIDE, T_bath=T_BATH)})
     for t in times:
         fo = t / t_ref
         for x, T in zip((0.0, 1.0), out[t]):

@@ -5,7 +5,8 @@ recipe (``ngcryo.cases.DEFAULTS``): a 2 mm cube at T_m with the cases' frozen se
 (eq. ic_c, ``ngcryo.seed_layer``), 193 K on its faces and three pins, for 0.3 s. The mesh
 is mirror-symmetric about X_1 = L/2 and so are the data (the pins lie in the mirror
 plane), so every field must be mirror-symmetric to solver round-off; phi and d stay in
-[0, 1], d never decreases, and T stays between the cold boundary and T_m.
+[0, 1], d never decreases, and T stays between the cold boundary and T_m. The same
+recipe cools a small cryovial-like cylinder through a heat-transfer coefficient.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from ngsolve import BND, VOL, Mesh
 
 import ngcryo as nc
 from ngcryo.cases import DEFAULTS, L_R, T_COLD
+from ngcryo.geometry import cryovial_mesh
 
 SIDE = 2e-3  #: cube edge [m]
 END = 0.3  #: end time [s]
@@ -55,29 +57,34 @@ def mirrored_cube(side: float, maxh: float):
     return Mesh(ng)
 
 
-@pytest.fixture(scope="module")
-def run():
-    """The cube (368 tetrahedra) with the cases' recipe; fields of every accepted step."""
-    mesh = mirrored_cube(SIDE, 0.5e-3)
+def _run(mesh, cooled: str, pins, end: float, **thermal):
+    """All four fields with the cases' recipe (``DEFAULTS``) and seed layer on ``cooled``;
+    the simulation and the fields (T, phi, d) of every accepted step."""
     mat = nc.representative_cases()
-    L = SIDE
     scene = nc.Scene(
-        mesh=mesh, material=mat, physics=nc.PHYSICS, end_time=END, dt=0.25,
-        temperature={"outer": T_COLD},
+        mesh=mesh, material=mat, physics=nc.PHYSICS, end_time=end, dt=min(0.25, end),
         initial={"T": mat.thermal.T_m,
-                 "phi": nc.seed_layer(mesh, "outer", thickness=0.02 * L_R,
+                 "phi": nc.seed_layer(mesh, cooled, thickness=0.02 * L_R,
                                       steepness=80.0 / L_R)},
-        # three corners of the mirror plane: one fully, then X_1 and X_3, then X_1
-        pins=[nc.Pin((L / 2, 0, 0), (0, 1, 2)), nc.Pin((L / 2, L, 0), (0, 2)),
-              nc.Pin((L / 2, 0, L), (0,))],
-        groups=DEFAULTS.groups, substep=DEFAULTS.substep, newton=DEFAULTS.newton,
+        pins=pins, groups=DEFAULTS.groups, substep=DEFAULTS.substep, newton=DEFAULTS.newton,
         newton_by_field={"mechanics": DEFAULTS.mechanics_newton},
-        staggered=DEFAULTS.staggered, time_step=DEFAULTS.time_step())
+        staggered=DEFAULTS.staggered, time_step=DEFAULTS.time_step(), **thermal)
     sim = nc.Simulation(scene)
     steps = []
     for _ in sim.steps():
         steps.append({s: sim.store.gf[s].vec.FV().NumPy().copy() for s in ("T", "phi", "d")})
     return sim, steps
+
+
+@pytest.fixture(scope="module")
+def run():
+    """The cube (368 tetrahedra) at 193 K on its faces."""
+    L = SIDE
+    # three corners of the mirror plane: one fully, then X_1 and X_3, then X_1
+    pins = [nc.Pin((L / 2, 0, 0), (0, 1, 2)), nc.Pin((L / 2, L, 0), (0, 2)),
+            nc.Pin((L / 2, 0, L), (0,))]
+    return _run(mirrored_cube(SIDE, 0.5e-3), "outer", pins, END,
+                temperature={"outer": T_COLD})
 
 
 def test_runs_to_the_end_with_damage(run):
@@ -106,9 +113,7 @@ def test_fields_are_mirror_symmetric(run, symbol):
     assert np.max(np.abs(here - there)) <= 1e-8 * scale
 
 
-def test_bounds(run):
-    """phi and d in [0, 1] and T in [193 K, T_m] at every step; d non-decreasing."""
-    sim, steps = run
+def _check_bounds(sim, steps):
     T_m = sim.scene.material.thermal.T_m
     previous = None
     for k, f in enumerate(steps):
@@ -118,3 +123,25 @@ def test_bounds(run):
         if previous is not None:
             assert np.min(f["d"] - previous) >= -1e-12, k
         previous = f["d"]
+
+
+def test_bounds(run):
+    """phi and d in [0, 1] and T in [193 K, T_m] at every step; d non-decreasing."""
+    _check_bounds(*run)
+
+
+def test_cryovial_cooled_by_a_bath():
+    """A 2 mm x 4 mm cylinder (199 tetrahedra) with the seed layer on its wall and bottom,
+    cooled there by a 193 K bath through h = 1000 W/(m^2 K) (Bi = h r / K = 2; the top is
+    insulated), for 0.5 s: it runs to the end, the bounds hold, and the coldest point has
+    cooled by more than 40 K while staying above the bath."""
+    r = 2e-3
+    mesh = cryovial_mesh(radius=r, height=4e-3, maxh=1e-3)
+    assert mesh.ne == 199
+    pins = [nc.Pin((0, 0, 0), (0, 1, 2)), nc.Pin((r, 0, 0), (1, 2)), nc.Pin((0, r, 0), (2,))]
+    sim, steps = _run(mesh, "wall|bottom", pins, 0.5,
+                      convection={"wall|bottom": nc.Convection(h=1000.0, T_bath=T_COLD)})
+    assert sim.t == pytest.approx(0.5, rel=1e-12)
+    _check_bounds(sim, steps)
+    T_m = sim.scene.material.thermal.T_m
+    assert T_COLD < steps[-1]["T"].min() < T_m - 40.0
