@@ -560,7 +560,14 @@ class Scene:
         for i, pin in enumerate(self.pins):
             if not isinstance(pin, Pin):
                 raise ValueError(f"Scene.pins[{i}] = {pin!r}: must be a Pin")
+        for label in ("convection", "heat_flux"):
+            if not isinstance(getattr(self, label), Mapping):
+                raise ValueError(f"Scene.{label} = {getattr(self, label)!r}: must be a dict "
+                                 f"{{boundary regex: "
+                                 f"{'Convection' if label == 'convection' else 'flux'}}}")
         checks = [(f"Scene.temperature[{r!r}]", r) for r in self.temperature]
+        checks += [(f"Scene.{label}[{r!r}]", r) for label in ("convection", "heat_flux")
+                   for r in getattr(self, label)]
         checks += [(f"Scene.displacement[{i}].region", bc.region)
                    for i, bc in enumerate(self.displacement)]
         for label, regex in checks:
@@ -606,28 +613,18 @@ class Scene:
                               "displacement")
 
     def _validate_heat_exchange(self, physics, names) -> None:
-        """``convection`` and ``heat_flux``: dicts on existing boundaries that have no
-        prescribed temperature; h >= 0, T_bath a temperature, fluxes finite."""
+        """``convection`` and ``heat_flux`` (dicts on existing boundaries, checked with the
+        other regions): no boundary with a prescribed temperature or two of them; h >= 0,
+        T_bath a temperature, fluxes finite."""
         taken = {n for r in self.temperature for n in names if re.fullmatch(r, n)}
         for label in ("convection", "heat_flux"):
             entries = getattr(self, label)
-            if not isinstance(entries, Mapping):
-                raise ValueError(f"Scene.{label} = {entries!r}: must be a dict {{boundary "
-                                 f"regex: {'Convection' if label == 'convection' else 'flux'}}}")
             if entries and "thermal" not in physics:
                 raise ValueError(f"Scene.{label} is given but 'thermal' is not in "
                                  f"Scene.physics = {list(physics)}")
             for regex, value in entries.items():
                 entry = f"Scene.{label}[{regex!r}]"
-                try:
-                    hits = {n for n in names if re.fullmatch(regex, n)} if isinstance(
-                        regex, str) else set()
-                except re.error as err:
-                    raise ValueError(f"{entry} is not a valid regex ({err}); the mesh has "
-                                     f"{sorted(names)}") from err
-                if not hits:
-                    raise ValueError(f"{entry} matches no boundary of the mesh; it has "
-                                     f"{sorted(names)}")
+                hits = {n for n in names if re.fullmatch(regex, n)}
                 if hits & taken:
                     raise ValueError(f"{entry}: boundary {sorted(hits & taken)} already has a "
                                      "thermal condition (Scene.temperature or "
@@ -641,8 +638,7 @@ class Scene:
                     raise ValueError(f"{entry}.h = {value.h!r}: must be a finite number >= 0 "
                                      "(heat-transfer coefficient, W/(m^2 K))")
                 self._check_value(f"{entry}.T_bath", value.T_bath, regex, "temperature")
-            taken |= {n for r in entries if isinstance(r, str) for n in names
-                      if re.fullmatch(r, n)}
+            taken |= {n for r in entries for n in names if re.fullmatch(r, n)}
 
     def _validate_initial(self, physics) -> None:
         allowed = {s: cls.name for cls in field_classes() for s in cls.initial_range}

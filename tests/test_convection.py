@@ -135,7 +135,8 @@ def _scene(**kw):
     ({"convection": {"right": Convection(h=-5.0, T_bath=T_BATH)}},
      r"Scene.convection\['right'\].h = -5.0: must be a finite number >= 0"),
     ({"convection": {"outer": Convection(h=5.0, T_bath=T_BATH)}},
-     r"Scene.convection\['outer'\] matches no boundary of the mesh; it has \['bottom', "),
+     r"Scene.convection\['outer'\] = 'outer' matches no boundary of the mesh; it has "
+     r"\['bottom', "),
     ({"convection": {"right": Convection(h=5.0, T_bath=-1.0)}},
      r"Scene.convection\['right'\].T_bath = -1.0 takes the value -1.0: must be a "
      r"temperature > 0"),
