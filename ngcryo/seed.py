@@ -21,6 +21,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+from scipy.spatial import cKDTree
 from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp
 
 __all__ = ["boundary_distance", "seed_layer", "seed_phi", "SEED_STEEPNESS_THICKNESS"]
@@ -28,7 +29,7 @@ __all__ = ["boundary_distance", "seed_layer", "seed_phi", "SEED_STEEPNESS_THICKN
 #: gamma * delta of the representative cases (80 / L_R * 0.02 L_R): phi_i = 0.039 on the
 #: boundary itself, the default steepness of :func:`seed_layer` is this over the thickness
 SEED_STEEPNESS_THICKNESS = 1.6
-_CHUNK = 2048  # vertices per block of the vectorized distance (bounded memory)
+_PAIRS = 500_000  # (vertex, facet) pairs per block of the vectorized distance (memory)
 
 
 def _tanh(z):
@@ -47,17 +48,42 @@ def seed_phi(distance, thickness: float, steepness: float):
     return 0.5 * (1.0 + _tanh(steepness * (distance - thickness)))
 
 
+def _candidates(points, facets):
+    """(vertex, facet) index pairs that can hold each vertex's nearest facet.
+
+    Exact filter: a vertex's nearest facet is at most d0 away, d0 the distance to the
+    nearest facet corner; a facet within d0 has its centroid within d0 + R of the vertex,
+    R the largest centroid-to-corner distance of all facets (KD-trees on the corners and
+    the centroids)."""
+    corners = facets.reshape(-1, facets.shape[-1])
+    d0, _ = cKDTree(corners).query(points)
+    centroids = facets.mean(axis=1)
+    reach = float(np.max(np.linalg.norm(facets - centroids[:, None, :], axis=2)))
+    lists = cKDTree(centroids).query_ball_point(points, d0 * (1 + 1e-9) + reach * (1 + 1e-9)
+                                                + 1e-300)
+    counts = np.fromiter((len(c) for c in lists), dtype=np.intp, count=len(lists))
+    vertex = np.repeat(np.arange(len(points)), counts)
+    facet = np.fromiter((j for c in lists for j in c), dtype=np.intp, count=int(counts.sum()))
+    return vertex, facet
+
+
+def _pair_blocks(n: int):
+    for start in range(0, n, _PAIRS):
+        yield slice(start, min(start + _PAIRS, n))
+
+
 def _segment_distance(points, a, b):
     """Distance from each point (n, k) to the nearest segment [a_j, b_j] (m, k)."""
     ab = b - a
     length2 = np.sum(ab * ab, axis=1)
     length2 = np.where(length2 > 0, length2, 1.0)
+    vertex, seg = _candidates(points, np.stack([a, b], axis=1))
     out = np.full(len(points), np.inf)
-    for start in range(0, len(points), _CHUNK):
-        p = points[start:start + _CHUNK, None, :]
-        s = np.clip(np.sum((p - a) * ab, axis=2) / length2, 0.0, 1.0)
-        d = np.linalg.norm(p - (a + s[..., None] * ab), axis=2)
-        out[start:start + _CHUNK] = d.min(axis=1)
+    for blk in _pair_blocks(len(vertex)):
+        p, j = points[vertex[blk]], seg[blk]
+        s = np.clip(np.sum((p - a[j]) * ab[j], axis=1) / length2[j], 0.0, 1.0)
+        d = np.linalg.norm(p - (a[j] + s[:, None] * ab[j]), axis=1)
+        np.minimum.at(out, vertex[blk], d)
     return out
 
 
@@ -66,22 +92,27 @@ def _triangle_distance(points, tri):
     distance to the plane where the projection falls inside the triangle, else to the
     nearest of its edges."""
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    edges = _segment_distance(points, np.concatenate([a, b, c]), np.concatenate([b, c, a]))
     normal = np.cross(b - a, c - a)
     area2 = np.linalg.norm(normal, axis=1)
-    keep = area2 > 0
-    a, b, c, normal, area2 = a[keep], b[keep], c[keep], normal[keep], area2[keep]
-    unit = normal / area2[:, None]
-    out = edges.copy()
-    for start in range(0, len(points), _CHUNK):
-        p = points[start:start + _CHUNK, None, :]
-        height = np.sum((p - a) * unit, axis=2)
-        q = p - height[..., None] * unit  # projection onto each plane
-        inside = np.ones(height.shape, dtype=bool)
+    unit = normal / np.where(area2 > 0, area2, 1.0)[:, None]
+    vertex, j = _candidates(points, tri)
+    out = np.full(len(points), np.inf)
+    for blk in _pair_blocks(len(vertex)):
+        p, t = points[vertex[blk]], j[blk]
+        best = np.full(len(t), np.inf)
+        for u, v in ((a, b), (b, c), (c, a)):  # the edges
+            uv = v[t] - u[t]
+            s = np.clip(np.sum((p - u[t]) * uv, axis=1)
+                        / np.maximum(np.sum(uv * uv, axis=1), 1e-300), 0.0, 1.0)
+            best = np.minimum(best, np.linalg.norm(p - (u[t] + s[:, None] * uv), axis=1))
+        n = unit[t]
+        height = np.sum((p - a[t]) * n, axis=1)
+        q = p - height[:, None] * n  # projection onto the plane
+        inside = area2[t] > 0
         for u, v in ((a, b), (b, c), (c, a)):  # same side of every edge as the normal
-            inside &= np.sum(np.cross(v - u, q - u) * unit, axis=2) >= 0
-        plane = np.where(inside, np.abs(height), np.inf).min(axis=1)
-        out[start:start + _CHUNK] = np.minimum(out[start:start + _CHUNK], plane)
+            inside &= np.sum(np.cross(v[t] - u[t], q - u[t]) * n, axis=1) >= 0
+        best = np.where(inside, np.minimum(best, np.abs(height)), best)
+        np.minimum.at(out, vertex[blk], best)
     return out
 
 
@@ -124,7 +155,11 @@ def boundary_distance(mesh, boundaries: str = ".*", outline=None) -> GridFunctio
 
     Returns:
         An order-1 H1 GridFunction whose vertex values are the exact Euclidean distances to
-        the facets (or the outline); linear in between.
+        the facets (or the outline); linear in between. On a curved mesh (``mesh.Curve``)
+        the facets are the chords of the boundary elements through their vertices, which
+        lie on the true boundary: give ``outline`` where the chords' sagitta matters
+        against the layer's thickness. The facets near each vertex are found with
+        KD-trees; the distance is then computed exactly for those.
 
     Raises:
         ValueError: naming ``boundaries`` and the mesh's boundary names if it matches none.
