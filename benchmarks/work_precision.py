@@ -79,20 +79,23 @@ def one_run(method: str, level, end: float) -> dict:
                 cells.append(runner.sim.mesh.ne)
             sim = runner.sim
             adaptations = len(runner.adaptations)
-            adapt_wall = float(sum(a[2] for a in runner.adaptations))
+            adapt_wall = float(sum(a.wall for a in runner.adaptations))
+            history_change = max((abs(a.max_history_change) for a in runner.adaptations),
+                                 default=0.0)
         else:
             case = case1(n=int(level), grading=GRADING if method == "graded" else 0.0,
                          end_time=end)
             sim = Simulation(case.scene)
             for _ in sim.steps():
                 cells.append(sim.mesh.ne)
-            adaptations, adapt_wall = 0, 0.0
+            adaptations, adapt_wall, history_change = 0, 0.0, 0.0
     wall = time.perf_counter() - t0
     return {"method": method, "level": level, "end_time": end,
             "d_max": float(np.max(sim.store.gf["d"].vec.FV().NumPy())),
             "crack_energy": _crack_energy(sim), "steps": sim.step_count,
             "cells_mean": float(np.mean(cells)), "cells_max": int(np.max(cells)),
-            "adaptations": adaptations, "adaptation_wall": adapt_wall, "wall": wall}
+            "adaptations": adaptations, "adaptation_wall": adapt_wall,
+            "max_history_change": history_change, "wall": wall}
 
 
 def run(end: float, out: Path) -> None:

@@ -42,7 +42,7 @@ from scipy.spatial import cKDTree
 from . import checkpoint
 from .simulation import Simulation
 
-__all__ = ["AdaptOptions", "AdaptiveRun", "adapted_mesh", "front_points", "transfer",
+__all__ = ["Adaptation", "AdaptOptions", "AdaptiveRun", "adapted_mesh", "front_points", "transfer",
            "history_transfer_error"]
 
 #: state arrays that are not moved (they describe the old mesh)
@@ -346,13 +346,24 @@ def history_transfer_error(sim: Simulation, mesh) -> dict:
 
 
 # ------------------------------------------------------------------------ the run
+@dataclass(frozen=True)
+class Adaptation:
+    """One re-built mesh: at ``time`` [s], ``cells``, the ``wall`` seconds it took (mesh,
+    new simulation, transfer) and the relative change of max H that the transfer made."""
+
+    time: float
+    cells: int
+    wall: float
+    max_history_change: float
+
+
 class AdaptiveRun:
     """Run a scene on meshes that follow the front (see the module docstring).
 
     ``scene.mesh`` is the base mesh (simplices). The first mesh is adapted to the initial
     conditions (repeatedly, as the refined mesh resolves the initial front better); the
     mesh is re-built after an accepted step when the front has left the middle of its
-    band. ``adaptations`` lists (time, cells, wall seconds of the adaptation)."""
+    band. ``adaptations`` lists them (:class:`Adaptation`)."""
 
     def __init__(self, scene, options: AdaptOptions):
         if any(el.type.name not in ("TRIG", "TET") for el in scene.mesh.Elements()):
@@ -404,7 +415,14 @@ class AdaptiveRun:
                             self.options.max_passes)
         self.sim = transfer(sim, mesh)
         self._front = front
-        self.adaptations.append((sim.t, mesh.ne, _time.perf_counter() - wall))
+        change = 0.0
+        if "damage" in sim.fields:  # what the history's transfer did to its maximum
+            before = float(np.max(sim.fields["damage"].history.vec.FV().NumPy(), initial=0))
+            after = float(np.max(self.sim.fields["damage"].history.vec.FV().NumPy(),
+                                 initial=0))
+            change = (after - before) / before if before > 0 else 0.0
+        self.adaptations.append(Adaptation(sim.t, mesh.ne, _time.perf_counter() - wall,
+                                           change))
 
     def steps(self):
         """Generator of accepted steps (``StepInfo``) to the scene's end time."""

@@ -129,3 +129,31 @@ def test_bad_options_are_refused():
         AdaptOptions(h_front=1e-4, phi_band=(0.6, 0.9))
     with pytest.raises(ValueError, match="triangles"):
         AdaptiveRun(case1(n=4, end_time=0.1).scene, AdaptOptions(h_front=1e-4))
+
+
+def test_adaptive_run_follows_the_front():
+    """A refined band that the front leaves: the mesh is re-built, the front stays in cells
+    of at most h_front, phi and d stay in [0, 1], d never decreases, and each transfer
+    changes max H by less than 5 %."""
+    options = AdaptOptions(h_front=4e-4, band=2e-4)
+    scene = _case1_on_triangles(8, 0.4)
+    run = AdaptiveRun(scene, options)
+    from ngcryo.adaptivity import _cell_sizes, _cells
+
+    tol = scene.bounds_tol  # (the simulation's own bound check)
+    d_prev = 0.0
+    for _ in run.steps():
+        d = run.sim.store.gf["d"].vec.FV().NumPy()
+        phi = run.sim.store.gf["phi"].vec.FV().NumPy()
+        assert 0.0 <= d.min() and d.max() <= 1.0
+        assert -tol <= phi.min() and phi.max() <= 1.0 + tol
+        assert d.max() >= d_prev
+        d_prev = d.max()
+    assert run.adaptations, "the front never left its band"
+    assert all(abs(a.max_history_change) < 0.05 for a in run.adaptations)
+    front = front_points(run.sim.store.gf["phi"], run.sim.mesh)
+    centres, longest = _cell_sizes(*_cells(run.sim.mesh))
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(front).query(centres)
+    assert np.all(longest[dist < 0.5 * options.band] <= options.h_front * (1 + 1e-9))
