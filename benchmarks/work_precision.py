@@ -6,9 +6,10 @@ meshes, each on a sequence of levels, timed in one run of this command.
 
 ``run`` runs every (method, level) of ``LEVELS`` that is not yet stored, one after the
 other in this process, and stores one JSON record per run in
-``<out>/work-precision-case1-<T>s/`` (a killed run resumes). Wall times are only compared
+``<out>/work-precision-case1-<T>s/`` (a killed run resumes). Times are only compared
 within one ``run``: the records carry its ``batch`` id, and ``report`` uses the newest
-complete batch, so its time ratios come from one run on one machine state.
+complete batch. The cost is the process's CPU time (all threads), which other jobs on a
+shared machine disturb far less than the wall time; both are stored.
 
 ``report`` takes as the reference the Richardson limit of the finest graded levels found in
 ``<out>/case1-diagnosis/`` (``python -m benchmarks.accuracy diagnose --grid full`` and
@@ -67,7 +68,7 @@ def one_run(method: str, level, end: float) -> dict:
     from ngcryo.cases import L_R, case1
     from ngcryo.geometry import square_mesh
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     cells = []
     with TaskManager():
         if method == "adaptive":
@@ -89,13 +90,13 @@ def one_run(method: str, level, end: float) -> dict:
             for _ in sim.steps():
                 cells.append(sim.mesh.ne)
             adaptations, adapt_wall, history_change = 0, 0.0, 0.0
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     return {"method": method, "level": level, "end_time": end,
             "d_max": float(np.max(sim.store.gf["d"].vec.FV().NumPy())),
             "crack_energy": _crack_energy(sim), "steps": sim.step_count,
             "cells_mean": float(np.mean(cells)), "cells_max": int(np.max(cells)),
             "adaptations": adaptations, "adaptation_wall": adapt_wall,
-            "max_history_change": history_change, "wall": wall}
+            "max_history_change": history_change, "wall": wall, "cpu": cpu}
 
 
 def run(end: float, out: Path) -> None:
@@ -160,13 +161,13 @@ def report(end: float, out: Path) -> str:
     records = complete[-1] if complete else max(batches.values(), key=len)
     ref = reference(out, end)
     limit = ref["limit"]
-    base = next((r["wall"] for r in records if r["method"] == "graded"
-                 and r["level"] == LEVELS["graded"][0]), records[0]["wall"])
+    base = next((r["cpu"] for r in records if r["method"] == "graded"
+                 and r["level"] == LEVELS["graded"][0]), records[0]["cpu"])
     rows = []
     for r in records:
-        rows.append(dict(r, error=(r["d_max"] - limit) / limit, time_ratio=r["wall"] / base))
-    lines = ["| method | level | cells (mean) | steps | max d | error vs limit | time (x graded "
-             f"{LEVELS['graded'][0]}²) |", "|---|---|---|---|---|---|---|"]
+        rows.append(dict(r, error=(r["d_max"] - limit) / limit, time_ratio=r["cpu"] / base))
+    lines = ["| method | level | cells (mean) | steps | max d | error vs limit | CPU time (x "
+             f"graded {LEVELS['graded'][0]}²) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         level = f"{r['level'] * 1e6:g} µm" if r["method"] == "adaptive" else f"{r['level']}²"
         lines.append(f"| {r['method']} | {level} | {r['cells_mean']:.0f} | {r['steps']} | "
@@ -181,7 +182,7 @@ def report(end: float, out: Path) -> str:
         pts = sorted((r["time_ratio"], abs(r["error"])) for r in rows if r["method"] == method)
         if pts:
             ax.loglog(*zip(*pts), marker=marker, label=method)
-    ax.set_xlabel(f"run time / graded {LEVELS['graded'][0]}² run (same batch)")
+    ax.set_xlabel(f"CPU time / graded {LEVELS['graded'][0]}² run's (same batch)")
     ax.set_ylabel(f"|max d error| at t = {end:g} s")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
