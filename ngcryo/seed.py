@@ -22,7 +22,7 @@ import re
 
 import numpy as np
 from scipy.spatial import cKDTree
-from ngsolve import H1, VERTEX, GridFunction, IfPos, NodeId, exp
+from ngsolve import H1, VERTEX, CoefficientFunction, GridFunction, IfPos, Mesh, NodeId, exp
 
 __all__ = ["boundary_distance", "seed_layer", "seed_phi", "SEED_STEEPNESS_THICKNESS"]
 
@@ -37,7 +37,8 @@ def _tanh(z):
     return IfPos(z, (1 - exp(-2 * z)) / (1 + exp(-2 * z)), (exp(2 * z) - 1) / (exp(2 * z) + 1))
 
 
-def seed_phi(distance, thickness: float, steepness: float):
+def seed_phi(distance: CoefficientFunction, thickness: float,
+             steepness: float) -> CoefficientFunction:
     """phi_i = 1/2 [1 + tanh(steepness (distance - thickness))] (paper eq. ic_c).
 
     Args:
@@ -141,7 +142,8 @@ def _facets(mesh, boundaries: str):
     return np.array(out)
 
 
-def boundary_distance(mesh, boundaries: str = ".*", outline=None) -> GridFunction:
+def boundary_distance(mesh: Mesh, boundaries: str = ".*",
+                      outline: np.ndarray | None = None) -> GridFunction:
     """Distance d(X) [m] from every mesh vertex to the named boundaries, as a P1 field.
 
     Args:
@@ -188,8 +190,9 @@ def boundary_distance(mesh, boundaries: str = ".*", outline=None) -> GridFunctio
     return gf
 
 
-def seed_layer(mesh, boundaries: str = ".*", thickness: float = 2e-4,
-               steepness: float | None = None, outline=None):
+def seed_layer(mesh: Mesh, boundaries: str = ".*", thickness: float = 2e-4,
+               steepness: float | None = None,
+               outline: np.ndarray | None = None) -> CoefficientFunction:
     """Initial phase field phi_i of a frozen seed layer on the named boundaries (eq. ic_c).
 
     ``phi_i = 1/2 [1 + tanh(steepness (d(X) - thickness))]`` with d from
