@@ -55,24 +55,28 @@ def render_work_precision(rec: dict) -> str:
 
 
 def render_mkl_gain(rec: dict) -> str:
-    """The main job's wall with and without pardiso, and their ratio."""
+    """The main job's wall and CPU time with and without pardiso, and their ratios."""
     p, u = rec["pardiso"], rec["without-mkl"]
-    walls = lambda r: ", ".join(f"{w:.1f}" for w in r["walls"])  # noqa: E731
+
+    def series(values, digits=0):
+        return ", ".join(f"{v:.{digits}f}" for v in values)
+
     lines = [f"`ngcryo run case1` at its defaults (all outputs written), run alternately with "
              f"pardiso and with the solvers ngcryo uses without MKL (umfpack for the (T, phi) "
              f"block, sparsecholesky for the symmetric blocks), {rec['repeats']} times each in "
-             "one process.", "",
+             "one process; CPU time is `time.process_time()` of the process (all threads).",
+             "",
              f"Command: `{rec['command']}`; machine: {rec['machine']}, NGSolve "
              f"{rec['ngsolve']}; {rec['date']}.", "",
-             "| solvers | wall median [s] | walls [s] | steps wall median [s] | steps | "
+             "| solvers | wall median [s] | walls [s] | CPU median [s] | CPU [s] | steps | "
              "substeps | max d |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, r in (("pardiso (MKL)", p), ("umfpack / sparsecholesky (no MKL)", u)):
-        lines.append(f"| {label} | {r['wall_median']:.1f} | {walls(r)} | "
-                     f"{r['step_wall_median']:.1f} | {r['steps']} | {r['substeps']} | "
-                     f"{r['d_max']:.10g} |")
-    lines += ["", f"Without MKL the run takes {rec['ratio_wall']:.2f}x the wall time of the "
-              f"run with pardiso ({rec['ratio_step_wall']:.2f}x for the steps alone)."]
+        lines.append(f"| {label} | {r['wall_median']:.0f} | {series(r['walls'])} | "
+                     f"{r['cpu_median']:.0f} | {series(r['cpus'])} | {r['steps']} | "
+                     f"{r['substeps']} | {r['d_max']:.10g} |")
+    lines += ["", f"Without MKL the run takes {rec['ratio_cpu']:.2f}x the CPU time and "
+              f"{rec['ratio_wall']:.2f}x the wall time of the run with pardiso (medians)."]
     return "\n".join(lines)
 
 
