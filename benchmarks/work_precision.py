@@ -2,7 +2,7 @@
 meshes, each on a sequence of levels, timed in one run of this command.
 
     python -m benchmarks.work_precision run [--end-time 3] [--out benchmarks/results]
-    python -m benchmarks.work_precision report [--end-time 3] [--out benchmarks/results]
+    python -m benchmarks.work_precision report [--end-time 3] [--out benchmarks/results] [--write docs/accuracy.md]
 
 ``run`` runs every (method, level) of ``LEVELS`` that is not yet stored, one after the
 other in this process, and stores one JSON record per run in
@@ -14,7 +14,9 @@ shared machine disturb far less than the wall time; both are stored.
 ``report`` takes as the reference the Richardson limit of the finest graded levels found in
 ``<out>/case1-diagnosis/`` (``python -m benchmarks.accuracy diagnose --grid full`` and
 ``--grid fine``) at the window's end, writes ``work-precision-case1-<T>s.json`` (errors and ratios) and the figure
-``work-precision-case1-<T>s.png``, and prints the table.
+``work-precision-case1-<T>s.png``, and prints the table (with ``--write PAGE``: puts it
+between the page's ``<!-- accuracy:work-precision -->`` markers and copies the figure to
+its ``figures/`` folder).
 
 All runs use the case's default time-step control; the time error of that control is
 measured separately (``python -m benchmarks.accuracy diagnose --grid time``).
@@ -198,12 +200,24 @@ def main(argv=None) -> int:
         s = sub.add_parser(name)
         s.add_argument("--end-time", type=float, default=3.0)
         s.add_argument("--out", default=str(HERE / "results"))
+        if name == "report":
+            s.add_argument("--write", default=None, metavar="PAGE")
     args = p.parse_args(argv)
     out = Path(args.out)
     if args.command == "run":
         run(args.end_time, out)
     else:
-        print(report(args.end_time, out))
+        table = report(args.end_time, out)
+        if args.write:
+            from benchmarks.accuracy import write_tables
+
+            write_tables(Path(args.write), {"work-precision": table})
+            import shutil  # the figure beside the page's others
+
+            name = f"work-precision-case1-{args.end_time:g}s.png"
+            shutil.copy(out / name, Path(args.write).parent / "figures" / name)
+        else:
+            print(table)
     return 0
 
 
