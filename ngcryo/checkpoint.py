@@ -130,6 +130,8 @@ def fingerprint(sim) -> dict:
         "end_time": float(s.end_time), "dt": float(s.dt),
         "output_times": sorted(float(t) for t in s.output_times),
         "temperature": sorted(s.temperature),
+        "convection": [[r, float(c.h)] for r, c in sorted(s.convection.items())],
+        "heat_flux": sorted(s.heat_flux),
         "displacement": [[bc.region, int(bc.component), _plain(bc.value)]
                          for bc in s.displacement],
         "pins": _plain(list(s.pins)),
