@@ -21,10 +21,10 @@ from __future__ import annotations
 import re
 
 import numpy as np
-from scipy.spatial import cKDTree
 from ngsolve import H1, VERTEX, CoefficientFunction, GridFunction, IfPos, Mesh, NodeId, exp
+from scipy.spatial import cKDTree
 
-__all__ = ["boundary_distance", "seed_layer", "seed_phi", "SEED_STEEPNESS_THICKNESS"]
+__all__ = ["SEED_STEEPNESS_THICKNESS", "boundary_distance", "seed_layer", "seed_phi"]
 
 #: gamma * delta of the representative cases (80 / L_R * 0.02 L_R): phi_i = 0.039 on the
 #: boundary itself, the default steepness of :func:`seed_layer` is this over the thickness

@@ -126,8 +126,8 @@ def test_steady_states_are_exact(kind):
 
 
 def _scene(**kw):
-    base = dict(mesh=_slab(4), material=MATERIAL, physics=["thermal"], end_time=1.0, dt=1.0,
-                initial={"T": T0})
+    base = {"mesh": _slab(4), "material": MATERIAL, "physics": ["thermal"], "end_time": 1.0,
+            "dt": 1.0, "initial": {"T": T0}}
     return nc.Scene(**{**base, **kw})
 
 
@@ -135,11 +135,11 @@ def _scene(**kw):
     ({"convection": {"right": Convection(h=-5.0, T_bath=T_BATH)}},
      r"Scene.convection\['right'\].h = -5.0: must be a finite number >= 0"),
     ({"convection": {"outer": Convection(h=5.0, T_bath=T_BATH)}},
-     r"Scene.convection\['outer'\] = 'outer' matches no boundary of the mesh; it has "
-     r"\['bottom', "),
+     (r"Scene.convection\['outer'\] = 'outer' matches no boundary of the mesh; it has "
+      r"\['bottom', ")),
     ({"convection": {"right": Convection(h=5.0, T_bath=-1.0)}},
-     r"Scene.convection\['right'\].T_bath = -1.0 takes the value -1.0: must be a "
-     r"temperature > 0"),
+     (r"Scene.convection\['right'\].T_bath = -1.0 takes the value -1.0: must be a "
+      r"temperature > 0")),
     ({"convection": {"right": Convection(h=5.0, T_bath=T_BATH)}, "temperature": {"right": T0}},
      r"Scene.convection\['right'\]: boundary \['right'\] already has a thermal condition"),
     ({"heat_flux": {"right": float("nan")}},

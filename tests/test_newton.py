@@ -29,11 +29,16 @@ from ngsolve import H1, BilinearForm, GridFunction, Variation, dx, grad, x, y
 from ngsolve.meshes import MakeStructured2DMesh
 
 from ngcryo import Simulation
-from ngcryo.errors import ConvergenceError
 from ngcryo.cases import case1
 from ngcryo.solvers.block import available_inverse
-from ngcryo.solvers.newton import (UPDATABLE, NewtonOptions, _factorize, _norm_selectors,
-                                   _norms, newton_solve)
+from ngcryo.solvers.newton import (
+    UPDATABLE,
+    NewtonOptions,
+    _factorize,
+    _norm_selectors,
+    _norms,
+    newton_solve,
+)
 
 
 def _nonlinear_form(symmetric: bool):
