@@ -1,0 +1,758 @@
+"""Scene files: a whole run described in TOML (docs/scene-files.md).
+
+:func:`load_scene` reads a scene file and returns a :class:`~ngcryo.cases.Case`, which
+:func:`ngcryo.case_runner.run_case` runs (``ngcryo run my_scene.toml``). The file is
+checked entry by entry before any mesh is built where the check does not need the mesh;
+bad input raises ``ValueError`` with one line naming the file, the entry (e.g.
+``boundary.top.temperature``), its value and what is allowed. Boundary names are checked
+against the mesh once it is built (:func:`ngcryo.geometry.check_boundaries`). Relative
+file paths are relative to the scene file.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import geometry
+from .cases import CASE_MATERIAL, DEFAULTS, Case, PiecewiseLinear
+from .parameters import Material, representative_cases, sent_validation, solidification_validation
+from .scene import PHYSICS, Convection, DisplacementBC, Pin, Scene
+
+__all__ = ["PRESETS", "SHAPES", "load_scene", "scenes_folder", "shipped_scenes"]
+
+#: built-in shapes: their builder, dimension, keyword arguments and boundary names
+SHAPES: dict[str, dict[str, Any]] = {
+    "square": {"dim": 2, "keys": ("side", "n", "maxh", "quads", "grading"),
+               "boundaries": ("left", "right", "top", "bottom")},
+    "square_annulus": {"dim": 2, "keys": ("side", "inner_side", "maxh"),
+                       "boundaries": ("outer", "inner")},
+    "kidney": {"dim": 2, "keys": ("side", "maxh", "curve_order"), "boundaries": ("outer",)},
+    "kidney_solid": {"dim": 3, "keys": ("side", "maxh", "curve_order"),
+                     "boundaries": ("outer",)},
+    "cryovial": {"dim": 3, "keys": ("radius", "height", "maxh", "curve_order"),
+                 "boundaries": ("bottom", "top", "wall")},
+    "box": {"dim": 3, "keys": ("size", "maxh"),
+            "boundaries": ("left", "right", "front", "back", "bottom", "top")},
+}
+
+#: material presets: a name -> the Material it gives (before the file's overrides)
+PRESETS = {
+    "representative_cases": representative_cases,
+    "solidification_validation": solidification_validation,
+    "sent_validation": sent_validation,
+    **{name: (lambda name=name: representative_cases(**CASE_MATERIAL[name]))
+       for name in CASE_MATERIAL},
+}
+
+_TOP = ("name", "description", "physics", "geometry", "material", "boundary", "initial",
+        "pins", "timing", "outputs", "solver")
+_GEOMETRY_FILE = ("file", "maxh", "local_maxh", "curve_order")
+_GEOMETRY_COMMON = ("shape", "refine")
+_BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
+_INITIAL = ("T", "phi", "d", "seed")
+_SEED = ("boundaries", "thickness", "steepness", "distance")
+_TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
+_OUTPUTS = ("line", "probe")
+_SOLVER = ("recipe", "substep", "damage_increment")
+_RECIPES = ("cases", "default")
+_CAD = (".step", ".stp", ".iges", ".igs", ".brep")
+_AXES = ("x", "y", "z")
+#: functions and names an expression may use (``x``, ``y``, ``z``: the coordinates [m])
+_FUNCTIONS = ("min", "max", "abs", "exp", "sqrt", "sin", "cos", "log", "atan2")
+
+
+def scenes_folder() -> Path:
+    """The folder of the scene files shipped with ngcryo."""
+    return Path(__file__).resolve().parent / "scenes"
+
+
+def shipped_scenes() -> dict[str, Path]:
+    """Name -> path of the shipped scene files (``ngcryo/scenes/*.toml``)."""
+    return {p.stem: p for p in sorted(scenes_folder().glob("*.toml"))}
+
+
+_NOTHING = object()  # an entry that is absent
+
+
+class _Reader:
+    """Checks of one file's entries; every error names ``<file>: <entry> = <value>``."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.base = path.parent
+
+    def fail(self, entry: str, value, allowed: str):
+        shown = "" if value is _NOTHING else f" = {_show(value)}"
+        raise ValueError(f"{self.path.name}: {entry}{shown}: {allowed}")
+
+    def keys(self, table, allowed, entry: str) -> dict:
+        if not isinstance(table, dict):
+            self.fail(entry, table, f"must be a table with keys from {list(allowed)}")
+        for key in table:
+            if key not in allowed:
+                close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                self.fail(f"{entry}.{key}" if entry else key, table[key],
+                          f"unknown key{hint}; allowed: {', '.join(allowed)}")
+        return table
+
+    def number(self, table, key, entry, *, default=None,
+               required=False, low=None, low_open=False, integer=False):
+        """A finite number (int or float, not a bool) from ``table[key]``, or ``default``."""
+        where = f"{entry}.{key}" if entry else key
+        if key not in table:
+            if required:
+                self.fail(where, _NOTHING, "missing; must be given")
+            return default
+        v = table[key]
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        if integer:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        if ok and low is not None:
+            ok = v > low if low_open else v >= low
+        if not ok:
+            what = "an integer" if integer else "a finite number"
+            bound = "" if low is None else f" {'>' if low_open else '>='} {low:g}"
+            self.fail(where, v, f"must be {what}{bound}")
+        return v
+
+    def point(self, value, entry, dim=None):
+        ok = isinstance(value, list) and len(value) in ((dim,) if dim else (2, 3)) and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+            for c in value)
+        if not ok:
+            self.fail(entry, value, f"must be a point [x, y{', z' if dim != 2 else ''}] of "
+                      "finite coordinates [m]" + (f" ({dim}D geometry)" if dim else ""))
+        return tuple(float(c) for c in value)
+
+    def file(self, value, entry, suffixes=None) -> Path:
+        if not isinstance(value, str) or not value:
+            self.fail(entry, value, "must be a file path (relative to the scene file)")
+        p = Path(value)
+        p = p if p.is_absolute() else self.base / p
+        if suffixes and p.suffix.lower() not in suffixes:
+            self.fail(entry, value, f"file type not known; allowed: {', '.join(suffixes)}")
+        if not p.is_file():
+            self.fail(entry, value, f"file not found (looked for {str(p)!r})")
+        return p
+
+    # -- values of time ------------------------------------------------------------------
+    def time_function(self, value, entry: str, kind: str):
+        """A number, an inline table ``[[t, v], ...]``, ``{csv = "file"}`` or a ramp
+        ``{from, to, rate, start}``: a float or a :class:`PiecewiseLinear`."""
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            self._check_values(np.array([float(value)]), value, entry, kind)
+            return float(value)
+        if isinstance(value, list):
+            return self._table(value, entry, kind, value)
+        if isinstance(value, dict):
+            if "csv" in value:
+                self.keys(value, ("csv",), entry)
+                return self._table(self._read_csv(value["csv"], f"{entry}.csv"),
+                                   f"{entry}.csv", kind, value["csv"])
+            self.keys(value, ("from", "to", "rate", "start"), entry)
+            start = self.number(value, "start", entry, default=0.0, low=0.0)
+            a = self.number(value, "from", entry, required=True)
+            b = self.number(value, "to", entry, required=True)
+            rate = self.number(value, "rate", entry, required=True, low=0.0, low_open=True)
+            self._check_values(np.array([a, b], dtype=float), value, entry, kind)
+            return PiecewiseLinear((float(start), float(start) + abs(b - a) / rate),
+                                   (float(a), float(b)))
+        self.fail(entry, value, f"must be a number, a table [[t, value], ...], {{csv = "
+                  f"\"file.csv\"}} or a ramp {{from, to, rate, start}} ({_UNITS[kind]})")
+
+    def _table(self, rows, entry, kind, shown):
+        ok = isinstance(rows, list) and len(rows) >= 1 and all(
+            isinstance(r, list) and len(r) == 2 and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) for c in r)
+            for r in rows)
+        if not ok:
+            self.fail(entry, shown, "must be a table of rows [t, value] of numbers")
+        t = np.array([float(r[0]) for r in rows])
+        v = np.array([float(r[1]) for r in rows])
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+            self.fail(entry, shown, "must hold finite numbers only")
+        if np.any(np.diff(t) <= 0):
+            k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+            self.fail(entry, shown, f"times must increase: row {k + 2} (t = {t[k + 1]:g}) "
+                      f"does not follow row {k + 1} (t = {t[k]:g})")
+        if t[0] < 0:
+            self.fail(entry, shown, "times must be >= 0 s")
+        self._check_values(v, shown, entry, kind)
+        return PiecewiseLinear(tuple(t.tolist()), tuple(v.tolist()))
+
+    def _check_values(self, v, shown, entry, kind):
+        if kind == "temperature" and np.any(v <= 0):
+            self.fail(entry, shown, "must be a temperature > 0 [K]")
+        if not np.all(np.isfinite(v)):
+            self.fail(entry, shown, f"must be finite ({_UNITS[kind]})")
+
+    def _read_csv(self, value, entry):
+        """Rows of two numbers t, value; '#' comments, empty lines and one header line
+        before the first row are skipped."""
+        path = self.file(value, entry, (".csv", ".txt"))
+        rows, header = [], False
+        with open(path, newline="") as fh:
+            for k, line in enumerate(csv.reader(fh), start=1):
+                cells = [c.strip() for c in line]
+                if not any(cells) or cells[0].startswith("#"):
+                    continue
+                try:
+                    rows.append([float(cells[0]), float(cells[1])])
+                except (ValueError, IndexError):
+                    if rows or header:
+                        self.fail(entry, value, f"line {k} ({','.join(cells)!r}) is not "
+                                  "two numbers t, value")
+                    header = True
+        if not rows:
+            self.fail(entry, value, "has no rows of two numbers t, value")
+        return rows
+
+
+_UNITS = {"temperature": "K", "h": "W/(m^2 K)", "heat flux": "W/m^2", "displacement": "m"}
+
+
+def _show(value) -> str:
+    s = repr(value)
+    return s if len(s) <= 80 else s[:77] + "..."
+
+
+# -- expressions -------------------------------------------------------------------------
+def _expression(text: str, entry: str, reader: _Reader):
+    """A CoefficientFunction from an arithmetic expression of x, y, z (checked now,
+    built later by calling the returned function)."""
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as err:
+        reader.fail(entry, text, f"not an expression ({err.msg}); allowed: numbers, x, y, z, "
+                    f"+ - * / **, pi and {', '.join(_FUNCTIONS)}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id not in (*_AXES, "pi", *_FUNCTIONS):
+            close = difflib.get_close_matches(node.id, (*_AXES, "pi", *_FUNCTIONS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            reader.fail(entry, text, f"unknown name {node.id!r}{hint}; allowed: x, y, z, pi, "
+                        f"{', '.join(_FUNCTIONS)}")
+        allowed = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Call, ast.Name, ast.Load,
+                   ast.Constant, ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub,
+                   ast.UAdd)
+        if not isinstance(node, allowed) or isinstance(node, ast.Constant) and not isinstance(
+                node.value, (int, float)) or isinstance(node, ast.Call) and (
+                not isinstance(node.func, ast.Name) or node.func.id not in _FUNCTIONS
+                or node.keywords):
+            reader.fail(entry, text, "allowed: numbers, x, y, z, + - * / **, pi and "
+                        f"{', '.join(_FUNCTIONS)}(...)")
+    return lambda: _evaluate(tree.body)
+
+
+def _evaluate(node):
+    import ngsolve as ng
+
+    if isinstance(node, ast.Constant):
+        return float(node.value)
+    if isinstance(node, ast.Name):
+        return {"x": ng.x, "y": ng.y, "z": ng.z, "pi": math.pi}[node.id]
+    if isinstance(node, ast.UnaryOp):
+        v = _evaluate(node.operand)
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.BinOp):
+        a, b = _evaluate(node.left), _evaluate(node.right)
+        op = type(node.op)
+        return {ast.Add: lambda: a + b, ast.Sub: lambda: a - b, ast.Mult: lambda: a * b,
+                ast.Div: lambda: a / b, ast.Pow: lambda: a ** b}[op]()
+    args = [_evaluate(a) for a in node.args]
+    name = node.func.id
+    if name in ("min", "max"):
+        out = args[0]
+        for b in args[1:]:  # min(a, b) = IfPos(a - b, b, a): exact, as the cases' distance
+            out = ng.IfPos(out - b, b, out) if name == "min" else ng.IfPos(out - b, out, b)
+        return out
+    if name == "abs":
+        return ng.IfPos(args[0], args[0], -args[0])
+    return getattr(ng, name)(*args)
+
+
+# -- the loader ----------------------------------------------------------------------------
+def load_scene(path, *, end_time: float | None = None, dt: float | None = None,
+               overrides: dict | None = None) -> Case:
+    """Read the scene file ``path`` (TOML) into a :class:`~ngcryo.cases.Case`.
+
+    Args:
+        path: the scene file; relative paths inside it are relative to its folder.
+        end_time, dt: replace the file's ``timing.end_time`` / ``timing.dt`` (output
+            instants after the new end time are dropped).
+        overrides: material parameters replacing the file's (``--set``).
+
+    Returns:
+        A Case whose ``scene`` is validated (``Scene.validate``) and whose ``extra``
+        holds ``scene_file`` (the resolved path).
+
+    Raises:
+        ValueError: one line naming the file, the entry, its value and what is allowed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"scene file {str(path)!r} not found")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path.name}: not valid TOML: {err}") from err
+    r = _Reader(path)
+    r.keys(data, _TOP, "")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        r.fail("name", name, "must be a non-empty string")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        r.fail("description", description, "must be a string")
+    physics = _physics(r, data.get("physics", list(PHYSICS)))
+    build_mesh, dim, known = _geometry(r, data.get("geometry", _NOTHING))
+    material = _material(r, data.get("material", {}), overrides)
+    boundary = _boundaries(r, data.get("boundary", {}), dim, known)
+    pins = _pins(r, data.get("pins", []), dim)
+    initial = _initial(r, data.get("initial", {}), known)
+    timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
+    outputs = r.keys(data.get("outputs", {}), _OUTPUTS, "outputs")
+    line = probe = None
+    if "line" in outputs:
+        v = outputs["line"]
+        if not (isinstance(v, list) and len(v) == 2):
+            r.fail("outputs.line", v, "must be two points [[x0, y0], [x1, y1]]")
+        line = tuple(r.point(p, "outputs.line", dim) for p in v)
+    if "probe" in outputs:
+        probe = r.point(outputs["probe"], "outputs.probe", dim)
+    solver = _solver(r, data.get("solver", {}))
+
+    # -- the mesh, then everything that needs it
+    mesh = build_mesh()
+    for label, regex in boundary["regions"] + initial["regions"]:
+        try:
+            geometry.check_boundaries(mesh, regex)
+        except ValueError as err:
+            r.fail(label, regex, f"matches no boundary; the mesh has "
+                   f"{sorted(set(geometry.boundary_names(mesh)) - {''})}" if "matches" in
+                   str(err) else str(err))
+    if dim is None:
+        dim = mesh.dim
+        for i, pin in enumerate(pins):
+            if len(pin.point) != dim:
+                r.fail(f"pins[{i}].point", list(pin.point), f"must have {dim} coordinates")
+        for label, comp in boundary["components"]:
+            if comp >= dim:
+                r.fail(label, _AXES[comp], f"the mesh is {dim}D: allowed {', '.join(_AXES[:dim])}")
+    init = dict(initial["values"])
+    for key, make in initial["expressions"].items():
+        init[key] = make()
+    if initial["seed"] is not None:
+        from .seed import boundary_distance, seed_phi
+
+        s = initial["seed"]
+        distance = s["distance"]() if s["distance"] else boundary_distance(mesh, s["regex"])
+        steep = s["steepness"] if s["steepness"] is not None else (
+            1.6 / s["thickness"])
+        init["phi"] = seed_phi(distance, s["thickness"], steep)
+    if "T" not in init and "thermal" in physics:
+        init["T"] = material.thermal.T_m
+    t_R = material.thermal.reference_time(timing["reference_length"] or _extent(mesh))
+    output_times = timing["times"] if timing["times"] is not None else tuple(
+        tau * t_R for tau in timing["tau"])
+    if end_time is not None:
+        output_times = tuple(t for t in output_times if t <= timing["end_time"])
+    else:
+        _check_instants(r, "timing.output_tau", output_times, timing["end_time"])
+    scene = Scene(mesh=mesh, material=material, physics=physics,
+                  end_time=timing["end_time"], dt=timing["dt"],
+                  temperature=boundary["temperature"], convection=boundary["convection"],
+                  heat_flux=boundary["heat_flux"], displacement=tuple(boundary["displacement"]),
+                  pins=tuple(pins), initial=init, output_times=tuple(output_times),
+                  name=name, **_recipe(solver, physics, timing["dt"]))
+    scene.validate()
+    if line is None:
+        line = _default_line(mesh)
+    case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
+                description=description, extra={"scene_file": str(path.resolve())})
+    return case
+
+
+def _physics(r, value):
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value:
+        r.fail("physics", value, f"must be a non-empty list from {list(PHYSICS)}")
+    for p in value:
+        if p not in PHYSICS:
+            close = difflib.get_close_matches(str(p), PHYSICS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            r.fail("physics", value, f"{p!r} unknown{hint}; allowed: {', '.join(PHYSICS)}")
+    return tuple(value) if sorted(value) != sorted(PHYSICS) else PHYSICS
+
+
+def _geometry(r, g):
+    """(build() -> mesh, dim or None, known boundary names or None), checked now."""
+    if g is _NOTHING:
+        r.fail("geometry", _NOTHING, "missing; give [geometry] with shape = ... or file = ...")
+    if not isinstance(g, dict) or ("shape" in g) == ("file" in g):
+        r.fail("geometry", g, "must give exactly one of shape (one of "
+               f"{', '.join(SHAPES)}) or file (.msh, {', '.join(_CAD)})")
+    refine = r.number(g, "refine", "geometry", default=0, low=0, integer=True)
+    if "shape" in g:
+        shape = g["shape"]
+        if shape not in SHAPES:
+            close = difflib.get_close_matches(str(shape), SHAPES, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            r.fail("geometry.shape", shape, f"unknown shape{hint}; allowed: {', '.join(SHAPES)}")
+        spec = SHAPES[shape]
+        r.keys(g, (*_GEOMETRY_COMMON, *spec["keys"]), "geometry")
+        kw = {}
+        for key in spec["keys"]:
+            if key not in g:
+                continue
+            if key == "quads":
+                if not isinstance(g[key], bool):
+                    r.fail("geometry.quads", g[key], "must be true or false")
+                kw[key] = g[key]
+            elif key == "size":
+                v = g[key]
+                if not (isinstance(v, list) and len(v) == 3 and all(
+                        isinstance(c, (int, float)) and not isinstance(c, bool)
+                        and math.isfinite(c) and c > 0 for c in v)):
+                    r.fail("geometry.size", v, "must be [lx, ly, lz], three lengths > 0 [m]")
+                kw[key] = tuple(float(c) for c in v)
+            elif key in ("n", "curve_order"):
+                kw[key] = r.number(g, key, "geometry", low=1, integer=True)
+            elif key == "grading":
+                kw[key] = r.number(g, key, "geometry", low=0)
+            else:
+                kw[key] = r.number(g, key, "geometry", low=0, low_open=True)
+        if shape == "square" and ("n" in kw) == ("maxh" in kw):
+            r.fail("geometry", {k: g[k] for k in ("n", "maxh") if k in g},
+                   "a square needs exactly one of n (cells per side) or maxh")
+        if shape in ("square", "square_annulus", "kidney", "kidney_solid") and "side" not in kw:
+            r.fail("geometry.side", _NOTHING, f"missing; the {shape} needs its side [m]")
+        if shape == "box" and "size" not in kw:
+            r.fail("geometry.size", _NOTHING, "missing; the box needs [lx, ly, lz] [m]")
+
+        def build():
+            mesh = _BUILDERS[shape](**kw)
+            return geometry.refine_uniformly(mesh, refine) if refine else mesh
+
+        return build, spec["dim"], spec["boundaries"]
+    r.keys(g, (*_GEOMETRY_COMMON, *_GEOMETRY_FILE), "geometry")
+    f = r.file(g["file"], "geometry.file", (".msh", *_CAD))
+    if f.suffix.lower() == ".msh":
+        for key in ("maxh", "local_maxh", "curve_order"):
+            if key in g:
+                r.fail(f"geometry.{key}", g[key], "only for CAD files (a .msh is read as "
+                       "meshed)")
+
+        def build():
+            mesh = geometry.read_gmsh(f)
+            return geometry.refine_uniformly(mesh, refine) if refine else mesh
+
+        return build, None, None
+    maxh = r.number(g, "maxh", "geometry", required=True, low=0, low_open=True)
+    local = g.get("local_maxh", {})
+    if not isinstance(local, dict):
+        r.fail("geometry.local_maxh", local, "must be a table {face or edge name = maxh}")
+    for key in local:
+        r.number(local, key, "geometry.local_maxh", low=0, low_open=True)
+    curve = r.number(g, "curve_order", "geometry", default=1, low=1, integer=True)
+
+    def build():
+        mesh = _cad_mesh(r, f, maxh, local, curve)
+        return geometry.refine_uniformly(mesh, refine) if refine else mesh
+
+    return build, None, None
+
+
+def _box(size, maxh=None):
+    from netgen import occ
+    from ngsolve import Mesh
+
+    lx, ly, lz = size
+    shape = occ.Box(occ.Pnt(0, 0, 0), occ.Pnt(lx, ly, lz))
+    for axis, lo, hi in ((occ.X, "left", "right"), (occ.Y, "front", "back"),
+                         (occ.Z, "bottom", "top")):
+        shape.faces.Min(axis).name = lo
+        shape.faces.Max(axis).name = hi
+    shape.solids.name = geometry.MATERIAL
+    return Mesh(occ.OCCGeometry(shape).GenerateMesh(maxh=maxh or min(size) / 4))
+
+
+_BUILDERS = {"square": geometry.square_mesh, "square_annulus": geometry.square_annulus_mesh,
+             "kidney": geometry.kidney_mesh, "kidney_solid": geometry.kidney_solid_mesh,
+             "cryovial": geometry.cryovial_mesh, "box": _box}
+
+
+def _cad_mesh(r, path: Path, maxh, local, curve_order):
+    """A STEP / IGES / BREP file meshed by Netgen; named faces and edges get their
+    ``local_maxh``. 3D if the file has solids, else 2D (planar faces)."""
+    from netgen import occ
+    from ngsolve import Mesh
+
+    try:
+        shape = occ.OCCGeometry(str(path)).shape
+    except Exception as err:  # noqa: BLE001 - OCC's reader errors
+        r.fail("geometry.file", str(path.name), f"cannot be read by Netgen OCC ({err})")
+    names = {f.name for f in shape.faces} | {e.name for e in shape.edges}
+    for key, h in local.items():
+        hits = [f for f in shape.faces if f.name == key] + [e for e in shape.edges
+                                                          if e.name == key]
+        if not hits:
+            r.fail(f"geometry.local_maxh.{key}", h, f"no face or edge of {path.name} has "
+                   f"this name; named: {sorted(n for n in names if n)}")
+        for item in hits:
+            item.maxh = h
+    dim = 3 if len(shape.solids) else 2
+    mesh = Mesh(occ.OCCGeometry(shape, dim=dim).GenerateMesh(maxh=maxh))
+    if curve_order > 1:
+        mesh.Curve(curve_order)
+    return mesh
+
+
+def _material(r, m, overrides) -> Material:
+    if not isinstance(m, dict):
+        r.fail("material", m, "must be a table: preset = ..., then parameter = value")
+    preset = m.get("preset", "representative_cases")
+    if preset not in PRESETS:
+        close = difflib.get_close_matches(str(preset), PRESETS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        r.fail("material.preset", preset, f"unknown preset{hint}; allowed: {', '.join(PRESETS)}")
+    values = {k: v for k, v in m.items() if k != "preset"}
+    values.update(overrides or {})
+    base = PRESETS[preset]()
+    valid = sorted({f for g in ("thermal", "freezing", "elastic", "damage")
+                    for f in type(getattr(base, g)).__dataclass_fields__})
+    r.keys(values, valid, "material")
+    if preset in CASE_MATERIAL or preset == "representative_cases":
+        try:  # (representative_cases keeps the table's K = 10^3 mu when mu alone is given)
+            return representative_cases(**{**CASE_MATERIAL.get(preset, {}), **values})
+        except ValueError as err:
+            _material_error(r, values, err)
+    try:
+        return base.with_values(**values)
+    except ValueError as err:
+        _material_error(r, values, err)
+
+
+def _material_error(r, values, err):
+    text = " ".join(str(err).split())
+    key = next((k for k in values if re.search(rf"\b{re.escape(k)}\b", text)), None)
+    if key is None:
+        raise ValueError(f"{r.path.name}: material: {text}") from err
+    raise ValueError(f"{r.path.name}: material.{key} = {_show(values[key])}: {text}") from err
+
+
+def _boundaries(r, b, dim, known):
+    if not isinstance(b, dict):
+        r.fail("boundary", b, "must be a table of boundaries: [boundary.NAME]")
+    out = {"temperature": {}, "convection": {}, "heat_flux": {}, "displacement": [],
+           "regions": [], "components": []}
+    for regex, entries in b.items():
+        entry = f"boundary.{regex}" if re.fullmatch(r"\w+", regex) else f"boundary.{regex!r}"
+        r.keys(entries, _BOUNDARY, entry)
+        _known_boundary(r, entry, regex, known)
+        out["regions"].append((entry, regex))
+        thermal = [k for k in ("temperature", "convection", "heat_flux") if k in entries]
+        if len(thermal) > 1:
+            r.fail(entry, {k: entries[k] for k in thermal}, "a boundary takes one thermal "
+                   "condition: temperature, convection or heat_flux")
+        if "temperature" in entries:
+            out["temperature"][regex] = r.time_function(
+                entries["temperature"], f"{entry}.temperature", "temperature")
+        if "heat_flux" in entries:
+            out["heat_flux"][regex] = r.time_function(
+                entries["heat_flux"], f"{entry}.heat_flux", "heat flux")
+        if "convection" in entries:
+            c = r.keys(entries["convection"], ("h", "T_bath"), f"{entry}.convection")
+            h = r.number(c, "h", f"{entry}.convection", required=True, low=0)
+            if "T_bath" not in c:
+                r.fail(f"{entry}.convection.T_bath", _NOTHING, "missing; the bath "
+                       "temperature [K] (a number, table, csv or ramp)")
+            bath = r.time_function(c["T_bath"], f"{entry}.convection.T_bath", "temperature")
+            out["convection"][regex] = Convection(h=float(h), T_bath=bath)
+        if "displacement" in entries:
+            axes = _AXES[:dim] if dim else _AXES
+            d = r.keys(entries["displacement"], axes, f"{entry}.displacement")
+            for axis, value in d.items():
+                label = f"{entry}.displacement.{axis}"
+                v = r.time_function(value, label, "displacement")
+                out["displacement"].append(DisplacementBC(regex, _AXES.index(axis), v))
+                out["components"].append((label, _AXES.index(axis)))
+    return out
+
+
+def _known_boundary(r, entry, regex, known):
+    """Check a boundary regex against a built-in shape's names (before meshing)."""
+    try:
+        pattern = re.compile(regex)
+    except re.error as err:
+        r.fail(entry, regex, f"not a valid boundary name or regex ({err})")
+    if known is not None and not any(pattern.fullmatch(n) for n in known):
+        close = difflib.get_close_matches(regex, known, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        r.fail(entry, regex, f"unknown boundary{hint}; the shape has {', '.join(known)}")
+
+
+def _pins(r, pins, dim):
+    if not isinstance(pins, list):
+        r.fail("pins", pins, "must be an array of tables [[pins]] point = [...], "
+               "components = [...]")
+    out = []
+    for i, p in enumerate(pins):
+        entry = f"pins[{i}]"
+        r.keys(p, ("point", "components"), entry)
+        if "point" not in p:
+            r.fail(f"{entry}.point", _NOTHING, "missing")
+        point = r.point(p["point"], f"{entry}.point", dim)
+        comps = p.get("components", list(_AXES[:len(point)]))
+        axes = _AXES[:len(point)]
+        if not (isinstance(comps, list) and comps and all(c in axes for c in comps)):
+            r.fail(f"{entry}.components", comps, f"must be a non-empty list from "
+                   f"{list(axes)}")
+        out.append(Pin(point, tuple(axes.index(c) for c in comps)))
+    return out
+
+
+def _initial(r, ini, known):
+    r.keys(ini, _INITIAL, "initial")
+    out = {"values": {}, "expressions": {}, "seed": None, "regions": []}
+    for key in ("T", "phi", "d"):
+        if key not in ini:
+            continue
+        v = ini[key]
+        if isinstance(v, str):
+            out["expressions"][key] = _expression(v, f"initial.{key}", r)
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out["values"][key] = float(v)
+        else:
+            r.fail(f"initial.{key}", v, "must be a number or an expression of x, y, z")
+    if "seed" in ini:
+        s = r.keys(ini["seed"], _SEED, "initial.seed")
+        if "phi" in ini:
+            r.fail("initial.seed", s, "give either initial.phi or initial.seed, not both")
+        bounds = s.get("boundaries", ".*")
+        if isinstance(bounds, list) and bounds and all(isinstance(b, str) for b in bounds):
+            regex = "|".join(bounds)
+        elif isinstance(bounds, str):
+            regex = bounds
+        else:
+            r.fail("initial.seed.boundaries", bounds, "must be a boundary name, a regex or "
+                   "a list of names")
+        _known_boundary(r, "initial.seed.boundaries", regex, known)
+        out["regions"].append(("initial.seed.boundaries", regex))
+        thickness = r.number(s, "thickness", "initial.seed", required=True, low=0,
+                             low_open=True)
+        steep = r.number(s, "steepness", "initial.seed", low=0, low_open=True)
+        dist = s.get("distance")
+        if dist is not None and not isinstance(dist, str):
+            r.fail("initial.seed.distance", dist, "must be an expression of x, y, z [m]")
+        out["seed"] = {"regex": regex, "thickness": float(thickness),
+                       "steepness": None if steep is None else float(steep),
+                       "distance": _expression(dist, "initial.seed.distance", r)
+                       if dist else None}
+    return out
+
+
+def _timing(r, t, end_time, dt):
+    if t is _NOTHING:
+        r.fail("timing", _NOTHING, "missing; give [timing] with end_time")
+    r.keys(t, _TIMING, "timing")
+    end = r.number(t, "end_time", "timing", required=True, low=0, low_open=True)
+    end = float(end if end_time is None else end_time)
+    step = r.number(t, "dt", "timing", default=min(0.25, end), low=0, low_open=True)
+    step = float(step if dt is None else dt)
+    if step > end:
+        r.fail("timing.dt", step, f"must not exceed end_time = {end:g}")
+    if "output_times" in t and "output_tau" in t:
+        r.fail("timing", {"output_times": t["output_times"]}, "give output_times [s] or "
+               "output_tau (in units of the reference time), not both")
+    times = tau = None
+    for key in ("output_times", "output_tau"):
+        if key in t:
+            v = t[key]
+            if not (isinstance(v, list) and all(isinstance(c, (int, float)) and not
+                                                isinstance(c, bool) and math.isfinite(c)
+                                                and c >= 0 for c in v)):
+                r.fail(f"timing.{key}", v, "must be a list of numbers >= 0")
+            if key == "output_times":
+                times = tuple(float(c) for c in v)
+            else:
+                tau = tuple(float(c) for c in v)
+    if times is None and tau is None:
+        times = (0.0, end)
+    elif times is not None and end_time is None:
+        _check_instants(r, "timing.output_times", times, end)
+    length = r.number(t, "reference_length", "timing", low=0, low_open=True)
+    return {"end_time": end, "dt": step, "times": times, "tau": tau,
+            "reference_length": length}
+
+
+def _check_instants(r, entry, times, end):
+    for t in times:
+        if not 0 <= t <= end * (1 + 1e-12):
+            r.fail(entry, list(times), f"must lie in [0, end_time = {end:g}]")
+
+
+def _solver(r, s):
+    r.keys(s, _SOLVER, "solver")
+    recipe = s.get("recipe", "cases")
+    if recipe not in _RECIPES:
+        r.fail("solver.recipe", recipe, f"allowed: {', '.join(_RECIPES)}")
+    return {"recipe": recipe,
+            "substep": r.number(s, "substep", "solver", low=0, low_open=True),
+            "damage_increment": r.number(s, "damage_increment", "solver", low=0,
+                                         low_open=True)}
+
+
+def _recipe(solver, physics, dt) -> dict:
+    """Scene keywords of the solver recipe: the representative cases'
+    (:data:`ngcryo.cases.DEFAULTS`, multirate (T, phi) substeps where mechanics or damage
+    follow) or the Scene defaults."""
+    if solver["recipe"] == "default":
+        return {}
+    d = DEFAULTS
+    if solver["damage_increment"] is not None:
+        d = replace(d, damage_increment=float(solver["damage_increment"]))
+    if solver["substep"] is not None:
+        d = replace(d, substep=float(solver["substep"]))
+    kw = {"groups": d.groups, "newton": d.newton, "staggered": d.staggered}
+    if "mechanics" in physics:
+        kw["newton_by_field"] = {"mechanics": d.mechanics_newton}
+    groups = [[f for f in g if f in physics] for g in d.groups]
+    groups = [g for g in groups if g]
+    multirate = len(groups) >= 2 and not {"mechanics", "damage"} & set(groups[0])
+    if multirate:
+        kw["substep"] = min(d.substep, dt)
+    ts = d.time_step()
+    if not multirate:
+        ts = replace(ts, substep_tolerance={}, sample_history=False)
+    if "damage" not in physics:
+        ts = replace(ts, target_change={}, first_step_fraction=1.0)
+    kw["time_step"] = ts
+    return kw
+
+
+def _extent(mesh) -> float:
+    pts = np.array([v.point for v in mesh.vertices])
+    return float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+
+
+def _default_line(mesh):
+    """Along X_1 through the middle of the bounding box, 0.1 % inside its ends."""
+    pts = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid = (lo + hi) / 2
+    a, b = mid.copy(), mid.copy()
+    a[0], b[0] = lo[0] + 1e-3 * (hi[0] - lo[0]), hi[0] - 1e-3 * (hi[0] - lo[0])
+    return tuple(float(c) for c in a), tuple(float(c) for c in b)

@@ -1,0 +1,183 @@
+"""Scene files (ngcryo.scene_file): the shipped case1 file is Case I, bad input is refused
+with one line naming the entry, tables from CSV and inline agree, 3D files run."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ngcryo as nc
+from ngcryo.cases import PiecewiseLinear, case1
+import ngcryo.scene_file as sf
+from ngcryo.geometry import square_mesh
+from ngcryo.scene_file import load_scene, shipped_scenes
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE1 = shipped_scenes()["case1"]
+
+
+def _values(cf, mesh):
+    """A CF at every vertex and at the midpoints of every element's vertices."""
+    pts = np.array([v.point for v in mesh.vertices])
+    mids = np.array([np.mean([pts[v.nr] for v in el.vertices], axis=0)
+                     for el in mesh.Elements()])
+    allp = np.vstack([pts, mids])
+    return np.asarray(cf(mesh(*allp.T)) if not isinstance(cf, float) else [cf]).ravel()
+
+
+def test_case1_file_is_case1():
+    """Every field of the Scene, the mesh's vertices and elements, and the initial fields
+    at every vertex and cell centre are those of cases.case1()."""
+    a, b = load_scene(CASE1), case1()
+    for f in dataclasses.fields(a.scene):
+        if f.name not in ("mesh", "initial"):
+            assert getattr(a.scene, f.name) == getattr(b.scene, f.name), f.name
+    ma, mb = a.scene.mesh, b.scene.mesh
+    assert (ma.ne, ma.nv) == (mb.ne, mb.nv)
+    assert np.array_equal([v.point for v in ma.vertices], [v.point for v in mb.vertices])
+    assert [[v.nr for v in e.vertices] for e in ma.Elements()] == [
+        [v.nr for v in e.vertices] for e in mb.Elements()]
+    assert set(a.scene.initial) == set(b.scene.initial) == {"T", "phi"}
+    assert a.scene.initial["T"] == b.scene.initial["T"]
+    assert np.array_equal(_values(a.scene.initial["phi"], ma),
+                          _values(b.scene.initial["phi"], mb))
+    assert (a.name, a.line, a.instants, a.t_R, a.probe, a.description) == (
+        b.name, b.line, b.instants, b.t_R, b.probe, b.description)
+
+
+def test_case1_file_runs_as_case1(tmp_path):
+    """At 4 x 4 cells to 0.5 s the file and case1() take the same steps to the same
+    max d, bit for bit."""
+    text = CASE1.read_text().replace("n = 32 ", "n = 4 ")
+    assert "n = 4 " in text
+    small = tmp_path / "case1_small.toml"
+    small.write_text(text)
+    runs = []
+    for case in (load_scene(small, end_time=0.5), case1(n=4, end_time=0.5)):
+        sim = nc.Simulation(case.scene)
+        d = [float(np.max(sim.store.gf["d"].vec.FV().NumPy())) for _ in sim.steps()]
+        runs.append((sim.step_count, d))
+    assert runs[0] == runs[1]
+    assert runs[0][0] >= 2
+
+
+GOOD = """
+[geometry]
+shape = "square"
+side = 0.01
+n = 2
+[boundary.top]
+temperature = 193.0
+[timing]
+end_time = 1.0
+"""
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, needles", [
+    (GOOD.replace("temperature = 193.0", "temprature = 193.0"),
+     ["boundary.top.temprature = 193.0", "did you mean 'temperature'"]),
+    (GOOD.replace("[timing]", "[timming]"), ["timming", "did you mean 'timing'"]),
+    (GOOD.replace("[boundary.top]", "[boundary.tpo]"),
+     ["boundary.tpo = 'tpo'", "unknown boundary", "did you mean 'top'"]),
+    (GOOD.replace("temperature = 193.0", "temperature = -5.0"),
+     ["boundary.top.temperature = -5.0", "temperature > 0"]),
+    (GOOD.replace("temperature = 193.0", "temperature = [[0.0, 273.0], [0.0, 193.0]]"),
+     ["boundary.top.temperature", "times must increase"]),
+    (GOOD.replace("temperature = 193.0", "convection = {h = -10.0, T_bath = 193.0}"),
+     ["boundary.top.convection.h = -10.0", ">= 0"]),
+    (GOOD.replace("temperature = 193.0", "temperature = {csv = \"nowhere.csv\"}"),
+     ["boundary.top.temperature.csv = 'nowhere.csv'", "file not found"]),
+    (GOOD.replace('shape = "square"\nside = 0.01\nn = 2', 'file = "nowhere.msh"'),
+     ["geometry.file = 'nowhere.msh'", "file not found"]),
+    (GOOD + "[material]\nG_cc = 1.0\n", ["material.G_cc = 1.0", "did you mean 'G_c'"]),
+    (GOOD + "[material]\nG_c = -1.0\n", ["material.G_c = -1.0"]),
+    (GOOD.replace('shape = "square"', 'shape = "sqare"'),
+     ["geometry.shape = 'sqare'", "did you mean 'square'"]),
+    ('physics = ["thermal", "freezng"]\n' + GOOD,
+     ["physics = ['thermal', 'freezng']", "did you mean 'freezing'"]),
+    (GOOD.replace("end_time = 1.0", "end_time = 1.0\noutput_times = [0.5, 2.0]"),
+     ["timing.output_times", "end_time = 1"]),
+    (GOOD + '[initial]\nphi = "1 - exp(-x / q)"\n', ["initial.phi", "unknown name 'q'"]),
+])
+def test_bad_input_names_the_entry(tmp_path, monkeypatch, text, needles):
+    """One line: the file, the entry, its value and what is allowed; no mesh is built
+    for entries that do not need one."""
+    built = []
+    monkeypatch.setitem(sf._BUILDERS, "square",
+                        lambda **kw: built.append(kw) or square_mesh(**kw))
+    with pytest.raises(ValueError) as err:
+        load_scene(_write(tmp_path, text))
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith("s.toml: ")
+    for needle in needles:
+        assert needle in msg, msg
+    assert not built
+
+
+def test_unknown_boundary_of_a_gmsh_mesh(tmp_path):
+    """A Gmsh mesh's names are known once it is read: the entry and the mesh's names."""
+    msh = ROOT / "geometries" / "box_two_regions_v22.msh"
+    text = (f'[geometry]\nfile = "{msh}"\n[boundary.cool]\ntemperature = 193.0\n'
+            "[timing]\nend_time = 1.0\n")
+    with pytest.raises(ValueError, match=r"boundary.cool = 'cool': matches no boundary; "
+                                         r"the mesh has \['cold', 'wall', 'warm'\]"):
+        load_scene(_write(tmp_path, text))
+
+
+def test_csv_and_inline_tables_agree(tmp_path):
+    """A protocol from a CSV file (header and comment lines skipped) is the inline table,
+    and a ramp is its two-row table."""
+    (tmp_path / "bath.csv").write_text("# bath protocol\ntime_s,T_K\n0,273\n4,233\n10,193\n")
+    inline = GOOD.replace("temperature = 193.0",
+                          "temperature = [[0, 273.0], [4, 233.0], [10, 193.0]]")
+    from_csv = GOOD.replace("temperature = 193.0", 'temperature = {csv = "bath.csv"}')
+    ramp = GOOD.replace("temperature = 193.0",
+                        "temperature = {from = 273.0, to = 193.0, rate = 8.0}")
+    a = load_scene(_write(tmp_path, inline, "a.toml")).scene.temperature["top"]
+    b = load_scene(_write(tmp_path, from_csv, "b.toml")).scene.temperature["top"]
+    c = load_scene(_write(tmp_path, ramp, "c.toml")).scene.temperature["top"]
+    assert isinstance(a, PiecewiseLinear) and a == b
+    assert c == PiecewiseLinear((0.0, 10.0), (273.0, 193.0))
+    for t in np.linspace(0.0, 12.0, 25):
+        assert a(t) == b(t)
+
+
+def test_step_file_with_local_size(tmp_path):
+    """A STEP solid meshed by Netgen: named faces are boundaries, local_maxh refines one."""
+    from netgen import occ
+
+    box = occ.Box(occ.Pnt(0, 0, 0), occ.Pnt(2e-3, 2e-3, 2e-3))
+    box.faces.Min(occ.Z).name = "cold"
+    box.WriteStep(str(tmp_path / "part.step"))
+    base = ('[geometry]\nfile = "part.step"\nmaxh = 1e-3\n{local}[boundary.cold]\n'
+            'temperature = 193.0\n[timing]\nend_time = 1.0\n')
+    coarse = load_scene(_write(tmp_path, base.format(local=""), "a.toml")).scene.mesh
+    fine = load_scene(_write(tmp_path, base.format(local="local_maxh = {cold = 3e-4}\n"),
+                             "b.toml")).scene.mesh
+    assert coarse.dim == 3 and "cold" in coarse.GetBoundaries()
+    assert fine.ne > 2 * coarse.ne
+
+
+def test_cryovial_file_runs_in_3d():
+    """The shipped 3D cryovial (282 tetrahedra, convective bath, seed layer on the cooled
+    faces) runs its first steps; phi and d stay in [0, 1]."""
+    case = load_scene(shipped_scenes()["cryovial"], end_time=0.5)
+    scene = case.scene
+    assert scene.mesh.dim == 3 and scene.mesh.ne == 282
+    assert set(scene.convection) == {"wall|bottom"}
+    sim = nc.Simulation(scene)
+    for _ in sim.steps():
+        for s in ("phi", "d"):
+            v = sim.store.gf[s].vec.FV().NumPy()
+            assert v.min() >= -1e-9 and v.max() <= 1 + 1e-9, s
+    assert sim.t == pytest.approx(0.5, rel=1e-12)
+    assert sim.store.gf["T"].vec.FV().NumPy().min() < 273.0
