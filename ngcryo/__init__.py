@@ -22,6 +22,7 @@ from .physics import Field, register_field, unregister_field
 from .scene import (PAPER_GROUPS, PHYSICS, Convection, DisplacementBC, Pin, Scene,
                     TimeStepOptions)
 from .seed import boundary_distance, seed_layer
+from .scene_file import load_scene
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
 from .time_integration import StepController, StepPredictor, Substepper
@@ -37,7 +38,7 @@ __all__ = [
     "ThermalParameters", "representative_cases", "sent_validation", "solidification_validation",
     "PAPER_GROUPS", "PHYSICS", "Convection", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
     "Simulation", "StepInfo", "NewtonOptions", "StaggeredOptions",
-    "boundary_distance", "seed_layer",
+    "boundary_distance", "seed_layer", "load_scene",
     "Field", "register_field", "unregister_field",
     "StepController", "StepPredictor", "Substepper",
 ]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import ngcryo as nc
+from ngcryo import cases
 from ngcryo.cases import PiecewiseLinear, case1
 import ngcryo.scene_file as sf
 from ngcryo.geometry import square_mesh
@@ -28,10 +29,11 @@ def _values(cf, mesh):
     return np.asarray(cf(mesh(*allp.T)) if not isinstance(cf, float) else [cf]).ravel()
 
 
-def test_case1_file_is_case1():
+@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+def test_case_file_is_the_case(name):
     """Every field of the Scene, the mesh's vertices and elements, and the initial fields
-    at every vertex and cell centre are those of cases.case1()."""
-    a, b = load_scene(CASE1), case1()
+    at every vertex and cell centre are those of the case's builder at its defaults."""
+    a, b = load_scene(shipped_scenes()[name]), getattr(cases, name)()
     for f in dataclasses.fields(a.scene):
         if f.name not in ("mesh", "initial"):
             assert getattr(a.scene, f.name) == getattr(b.scene, f.name), f.name
