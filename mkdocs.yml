@@ -11,6 +11,7 @@ theme:
 nav:
   - Home: index.md
   - Cases: cases.md
+  - Scene files: scene-files.md
   - Validation: validation.md
   - Accuracy: accuracy.md
   - Studies: studies.md

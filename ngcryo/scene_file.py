@@ -282,14 +282,15 @@ def _evaluate(node):
 
 
 # -- the loader ----------------------------------------------------------------------------
-def load_scene(path, *, end_time: float | None = None, dt: float | None = None,
+def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | None = None,
                overrides: dict | None = None) -> Case:
     """Read the scene file ``path`` (TOML) into a :class:`~ngcryo.cases.Case`.
 
     Args:
         path: the scene file; relative paths inside it are relative to its folder.
-        end_time, dt: replace the file's ``timing.end_time`` / ``timing.dt`` (output
-            instants after the new end time are dropped).
+        end_time: replaces the file's ``timing.end_time`` (output instants after it are
+            dropped).
+        dt: replaces the file's ``timing.dt``.
         overrides: material parameters replacing the file's (``--set``).
 
     Returns:
