@@ -60,7 +60,7 @@ _GEOMETRY_FILE = ("file", "maxh", "local_maxh", "curve_order")
 _GEOMETRY_COMMON = ("shape", "refine")
 _BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
 _INITIAL = ("T", "phi", "d", "seed")
-_SEED = ("boundaries", "thickness", "steepness", "distance")
+_SEED = ("boundaries", "thickness", "steepness", "distance", "outline")
 _TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
 _OUTPUTS = ("line", "probe")
 _SOLVER = ("recipe", "substep", "damage_increment")
@@ -317,11 +317,11 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     if not isinstance(description, str):
         r.fail("description", description, "must be a string")
     physics = _physics(r, data.get("physics", list(PHYSICS)))
-    build_mesh, dim, known = _geometry(r, data.get("geometry", _NOTHING))
+    build_mesh, dim, known, outline = _geometry(r, data.get("geometry", _NOTHING))
     material = _material(r, data.get("material", {}), overrides)
     boundary = _boundaries(r, data.get("boundary", {}), dim, known)
     pins = _pins(r, data.get("pins", []), dim)
-    initial = _initial(r, data.get("initial", {}), known)
+    initial = _initial(r, data.get("initial", {}), known, outline is not None)
     timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
     outputs = r.keys(data.get("outputs", {}), _OUTPUTS, "outputs")
     line = probe = None
@@ -358,7 +358,12 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         from .seed import boundary_distance, seed_phi
 
         s = initial["seed"]
-        distance = s["distance"]() if s["distance"] else boundary_distance(mesh, s["regex"])
+        if s["distance"]:
+            distance = s["distance"]()
+        elif s["outline"]:
+            distance = boundary_distance(mesh, outline=outline())
+        else:
+            distance = boundary_distance(mesh, s["regex"])
         steep = s["steepness"] if s["steepness"] is not None else (
             1.6 / s["thickness"])
         init["phi"] = seed_phi(distance, s["thickness"], steep)
@@ -399,7 +404,8 @@ def _physics(r, value):
 
 
 def _geometry(r, g):
-    """(build() -> mesh, dim or None, known boundary names or None), checked now."""
+    """(build() -> mesh, dim or None, known boundary names or None, outline() -> the
+    shape's exact outline polygon or None), checked now."""
     if g is _NOTHING:
         r.fail("geometry", _NOTHING, "missing; give [geometry] with shape = ... or file = ...")
     if not isinstance(g, dict) or ("shape" in g) == ("file" in g):
@@ -443,11 +449,19 @@ def _geometry(r, g):
         if shape == "box" and "size" not in kw:
             r.fail("geometry.size", _NOTHING, "missing; the box needs [lx, ly, lz] [m]")
 
-        def build():
-            mesh = _BUILDERS[shape](**kw)
-            return geometry.refine_uniformly(mesh, refine) if refine else mesh
+        curve = kw.get("curve_order", 2) if "curve_order" in spec["keys"] else None
 
-        return build, spec["dim"], spec["boundaries"]
+        def build():
+            return geometry.refine_uniformly(_BUILDERS[shape](**kw), refine, curve)
+
+        outline = None
+        if shape == "kidney":  # the analytic outline as a fine polygon
+            from .cases import _kidney_outline
+
+            def outline():
+                return _kidney_outline(kw["side"])
+
+        return build, spec["dim"], spec["boundaries"], outline
     r.keys(g, (*_GEOMETRY_COMMON, *_GEOMETRY_FILE), "geometry")
     f = r.file(g["file"], "geometry.file", (".msh", *_CAD))
     if f.suffix.lower() == ".msh":
@@ -457,10 +471,9 @@ def _geometry(r, g):
                        "meshed)")
 
         def build():
-            mesh = geometry.read_gmsh(f)
-            return geometry.refine_uniformly(mesh, refine) if refine else mesh
+            return geometry.refine_uniformly(geometry.read_gmsh(f), refine)
 
-        return build, None, None
+        return build, None, None, None
     maxh = r.number(g, "maxh", "geometry", required=True, low=0, low_open=True)
     local = g.get("local_maxh", {})
     if not isinstance(local, dict):
@@ -470,10 +483,9 @@ def _geometry(r, g):
     curve = r.number(g, "curve_order", "geometry", default=1, low=1, integer=True)
 
     def build():
-        mesh = _cad_mesh(r, f, maxh, local, curve)
-        return geometry.refine_uniformly(mesh, refine) if refine else mesh
+        return geometry.refine_uniformly(_cad_mesh(r, f, maxh, local, curve), refine, curve)
 
-    return build, None, None
+    return build, None, None, None
 
 
 def _box(size, maxh=None):
@@ -625,7 +637,7 @@ def _pins(r, pins, dim):
     return out
 
 
-def _initial(r, ini, known):
+def _initial(r, ini, known, has_outline):
     r.keys(ini, _INITIAL, "initial")
     out = {"values": {}, "expressions": {}, "seed": None, "regions": []}
     for key in ("T", "phi", "d"):
@@ -658,7 +670,11 @@ def _initial(r, ini, known):
         dist = s.get("distance")
         if dist is not None and not isinstance(dist, str):
             r.fail("initial.seed.distance", dist, "must be an expression of x, y, z [m]")
-        out["seed"] = {"regex": regex, "thickness": float(thickness),
+        use_outline = s.get("outline", False)
+        if not isinstance(use_outline, bool) or use_outline and (not has_outline or dist):
+            r.fail("initial.seed.outline", use_outline, "true only for shape = 'kidney' "
+                   "(the distance to its exact outline) and without initial.seed.distance")
+        out["seed"] = {"regex": regex, "thickness": float(thickness), "outline": use_outline,
                        "steepness": None if steep is None else float(steep),
                        "distance": _expression(dist, "initial.seed.distance", r)
                        if dist else None}

@@ -29,7 +29,7 @@ def _values(cf, mesh):
     return np.asarray(cf(mesh(*allp.T)) if not isinstance(cf, float) else [cf]).ravel()
 
 
-@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+@pytest.mark.parametrize("name", ["case1", "case2", "case3", "case4"])
 def test_case_file_is_the_case(name):
     """Every field of the Scene, the mesh's vertices and elements, and the initial fields
     at every vertex and cell centre are those of the case's builder at its defaults."""
