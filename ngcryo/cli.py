@@ -85,7 +85,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="every material parameter with its unit, the representative cases' "
                          "value and the allowed range")
     r = command("run", "run one of the paper's representative cases (paper section 5)")
-    r.add_argument("case", choices=cases, help="the case (ngcryo list)")
+    r.add_argument("case", type=_case_or_scene_file(cases), metavar="CASE",
+                   help="the case (ngcryo list) or a scene file ending in .toml "
+                        "(docs/scene-files.md)")
     r.add_argument("--out", default=None, help="output folder (default: results/CASE)")
     r.add_argument("--mesh-size", type=float, default=None,
                    help=f"mesh size; {sizes}")
@@ -325,10 +327,37 @@ def _converge(args) -> int:
     return 0
 
 
+def _case_or_scene_file(cases):
+    """argparse type of ``run``'s CASE: a registered case or a path ending in .toml."""
+    def check(value: str) -> str:
+        if value in cases or value.endswith(".toml"):
+            return value
+        raise argparse.ArgumentTypeError(
+            f"invalid choice: {value!r} (choose from {', '.join(map(repr, cases))}, or a "
+            "scene file ending in .toml)")
+    return check
+
+
+def _refuse_case_options(args) -> None:
+    """Options of the registered cases that a scene file sets itself."""
+    for key, flag in (("mesh_size", "--mesh-size"), ("substep", "--substep"),
+                      ("damage_increment", "--damage-increment"), ("grading", "--grading"),
+                      ("history_energy", "--history-energy")):
+        if getattr(args, key) is not None:
+            raise ValueError(f"{flag}: not for a scene file ({args.case}); set it in the file "
+                             "(docs/scene-files.md)")
+    if args.refine:
+        raise ValueError(f"--refine: not for a scene file ({args.case}); set geometry.refine "
+                         "in the file")
+
+
 def _run(args) -> int:
     from .case_runner import RunInterrupted, make_case, run_case
 
     overrides = _overrides(args.set)
+    scene_file = args.case.endswith(".toml")
+    if scene_file:
+        _refuse_case_options(args)
     size = _mesh_size(args)
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
@@ -350,11 +379,17 @@ def _run(args) -> int:
         options = _resumed_options(args, options)
         out = args.resume
     else:
-        out = args.out or f"results/{args.case}"
-    case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
-                     options["set"], options.get("substep"), options.get("damage_increment"),
-                     options.get("refine", 0), options.get("history_energy"),
-                     options.get("grading"))
+        out = args.out or f"results/{Path(args.case).stem if scene_file else args.case}"
+    if scene_file:
+        from .scene_file import load_scene
+
+        case = load_scene(args.case, end_time=options["end_time"], dt=options["dt"],
+                          overrides=options["set"])
+    else:
+        case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
+                         options["set"], options.get("substep"),
+                         options.get("damage_increment"), options.get("refine", 0),
+                         options.get("history_energy"), options.get("grading"))
     wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

@@ -183,3 +183,19 @@ def test_cryovial_file_runs_in_3d():
             assert v.min() >= -1e-9 and v.max() <= 1 + 1e-9, s
     assert sim.t == pytest.approx(0.5, rel=1e-12)
     assert sim.store.gf["T"].vec.FV().NumPy().min() < 273.0
+
+
+def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
+    """``ngcryo run FILE.toml``: a thermal-only square runs to its end (exit 0, summary
+    written); a bad entry is exit 2 with its one line."""
+    from ngcryo.cli import main
+
+    good = _write(tmp_path, 'physics = ["thermal"]\n' + GOOD, "heat.toml")
+    assert main(["run", str(good), "--out", str(tmp_path / "out"), "--no-progress",
+                 "-q"]) == 0
+    assert (tmp_path / "out" / "summary.json").is_file()
+    capsys.readouterr()
+    bad = _write(tmp_path, GOOD.replace("n = 2", "n = 0"), "bad.toml")
+    assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["ngcryo: error: bad.toml: geometry.n = 0: must be an integer >= 1"]
