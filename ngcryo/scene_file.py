@@ -28,7 +28,7 @@ from .cases import CASE_MATERIAL, DEFAULTS, Case, PiecewiseLinear
 from .parameters import Material, representative_cases, sent_validation, solidification_validation
 from .scene import PHYSICS, Convection, DisplacementBC, Pin, Scene
 
-__all__ = ["PRESETS", "SHAPES", "load_scene", "scenes_folder", "shipped_scenes"]
+__all__ = ["PRESETS", "SHAPES", "auto_pins", "load_scene", "scenes_folder", "shipped_scenes"]
 
 #: built-in shapes: their builder, dimension, keyword arguments and boundary names
 SHAPES: dict[str, dict[str, Any]] = {
@@ -320,7 +320,7 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     build_mesh, dim, known, outline = _geometry(r, data.get("geometry", _NOTHING))
     material = _material(r, data.get("material", {}), overrides)
     boundary = _boundaries(r, data.get("boundary", {}), dim, known)
-    pins = _pins(r, data.get("pins", []), dim)
+    pins = _pins(r, data.get("pins", "auto"), dim)
     initial = _initial(r, data.get("initial", {}), known, outline is not None)
     timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
     outputs = r.keys(data.get("outputs", {}), _OUTPUTS, "outputs")
@@ -345,12 +345,15 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
                    str(err) else str(err))
     if dim is None:
         dim = mesh.dim
-        for i, pin in enumerate(pins):
+        for i, pin in enumerate(pins if pins != "auto" else []):
             if len(pin.point) != dim:
                 r.fail(f"pins[{i}].point", list(pin.point), f"must have {dim} coordinates")
         for label, comp in boundary["components"]:
             if comp >= dim:
                 r.fail(label, _AXES[comp], f"the mesh is {dim}D: allowed {', '.join(_AXES[:dim])}")
+    if pins == "auto":
+        pins = auto_pins(mesh) if "mechanics" in physics and not boundary[
+            "displacement"] else []
     init = dict(initial["values"])
     for key, make in initial["expressions"].items():
         init[key] = make()
@@ -617,10 +620,29 @@ def _known_boundary(r, entry, regex, known):
         r.fail(entry, regex, f"unknown boundary{hint}; the shape has {', '.join(known)}")
 
 
+def auto_pins(mesh) -> list[Pin]:
+    """Pins that remove the rigid motion of a free body and nothing else (a statically
+    determinate support): the vertex nearest to the vertices' centroid fully; the vertex
+    farthest from it in X_1 in X_2 (and X_3); in 3D the vertex farthest from it in X_2 in
+    X_3."""
+    dim = mesh.dim
+    pts = np.array([v.point for v in mesh.vertices])[:, :dim]
+    p0 = pts[np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1))]
+    p1 = pts[np.argmax(np.abs(pts[:, 0] - p0[0]))]
+    pins = [Pin(tuple(map(float, p0)), tuple(range(dim))),
+            Pin(tuple(map(float, p1)), tuple(range(1, dim)))]
+    if dim == 3:
+        p2 = pts[np.argmax(np.abs(pts[:, 1] - p0[1]))]
+        pins.append(Pin(tuple(map(float, p2)), (2,)))
+    return pins
+
+
 def _pins(r, pins, dim):
+    if pins == "auto":
+        return pins
     if not isinstance(pins, list):
-        r.fail("pins", pins, "must be an array of tables [[pins]] point = [...], "
-               "components = [...]")
+        r.fail("pins", pins, "must be \"auto\" or an array of tables [[pins]] point = "
+               "[...], components = [...]")
     out = []
     for i, p in enumerate(pins):
         entry = f"pins[{i}]"

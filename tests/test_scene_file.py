@@ -185,6 +185,31 @@ def test_cryovial_file_runs_in_3d():
     assert sim.store.gf["T"].vec.FV().NumPy().min() < 273.0
 
 
+def _rigid_rows(pins, dim):
+    """Rows of the pinned components of a rigid motion (translations, rotations)."""
+    rows = []
+    for pin in pins:
+        p = np.array(pin.point)
+        if dim == 2:
+            modes = [(1, 0), (0, 1), (-p[1], p[0])]
+        else:
+            modes = [(1, 0, 0), (0, 1, 0), (0, 0, 1)] + [np.cross(e, p) for e in np.eye(3)]
+        rows += [[m[c] for m in modes] for c in pin.components]
+    return np.array(rows, dtype=float)
+
+
+def test_free_bodies_get_a_statically_determinate_support(tmp_path):
+    """Without pins and displacements the pins are chosen automatically: as many pinned
+    components as rigid motions (3 in 2D, 6 in 3D), and none of these motions is free."""
+    square = load_scene(_write(tmp_path, GOOD, "a.toml")).scene
+    vial = load_scene(shipped_scenes()["cryovial"]).scene
+    for scene, n in ((square, 3), (vial, 6)):
+        rows = _rigid_rows(scene.pins, scene.mesh.dim)
+        assert rows.shape == (n, n) and np.linalg.matrix_rank(rows) == n
+    held = load_scene(shipped_scenes()["case2"]).scene
+    assert len(held.pins) == 1  # the file's own pins, none added
+
+
 def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
     """``ngcryo run FILE.toml``: a thermal-only square runs to its end (exit 0, summary
     written); a bad entry is exit 2 with its one line."""
