@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import ngcryo as nc
+import ngcryo.scene_file as sf
 from ngcryo import cases
 from ngcryo.cases import PiecewiseLinear, case1
-import ngcryo.scene_file as sf
 from ngcryo.geometry import square_mesh
 from ngcryo.scene_file import load_scene, shipped_scenes
 
