@@ -335,7 +335,16 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     solver = _solver(r, data.get("solver", {}))
 
     # -- the mesh, then everything that needs it
-    mesh = build_mesh()
+    try:
+        mesh = build_mesh()
+    except ValueError as err:
+        if str(err).startswith(f"{path.name}: "):
+            raise
+        raise ValueError(f"{path.name}: geometry: {' '.join(str(err).split())}") from err
+    if dim is None:
+        for label, p in (("outputs.line", line and line[0]), ("outputs.probe", probe)):
+            if p is not None and len(p) != mesh.dim:
+                r.fail(label, list(p), f"must have {mesh.dim} coordinates ({mesh.dim}D mesh)")
     for label, regex in boundary["regions"] + initial["regions"]:
         try:
             geometry.check_boundaries(mesh, regex)
@@ -358,18 +367,15 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     for key, make in initial["expressions"].items():
         init[key] = make()
     if initial["seed"] is not None:
-        from .seed import boundary_distance, seed_phi
+        from .seed import SEED_STEEPNESS_THICKNESS, seed_layer, seed_phi
 
         s = initial["seed"]
         if s["distance"]:
-            distance = s["distance"]()
-        elif s["outline"]:
-            distance = boundary_distance(mesh, outline=outline())
+            steep = s["steepness"] or SEED_STEEPNESS_THICKNESS / s["thickness"]
+            init["phi"] = seed_phi(s["distance"](), s["thickness"], steep)
         else:
-            distance = boundary_distance(mesh, s["regex"])
-        steep = s["steepness"] if s["steepness"] is not None else (
-            1.6 / s["thickness"])
-        init["phi"] = seed_phi(distance, s["thickness"], steep)
+            init["phi"] = seed_layer(mesh, s["regex"], s["thickness"], s["steepness"],
+                                     outline=outline() if s["outline"] else None)
     if "T" not in init and "thermal" in physics:
         init["T"] = material.thermal.T_m
     t_R = material.thermal.reference_time(timing["reference_length"] or _extent(mesh))
@@ -385,7 +391,10 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
                   heat_flux=boundary["heat_flux"], displacement=tuple(boundary["displacement"]),
                   pins=tuple(pins), initial=init, output_times=tuple(output_times),
                   name=name, **_recipe(solver, physics, timing["dt"]))
-    scene.validate()
+    try:
+        scene.validate()
+    except ValueError as err:
+        raise ValueError(f"{path.name}: {' '.join(str(err).split())}") from err
     if line is None:
         line = _default_line(mesh)
     case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
@@ -520,6 +529,8 @@ def _cad_mesh(r, path: Path, maxh, local, curve_order):
         shape = occ.OCCGeometry(str(path)).shape
     except Exception as err:  # noqa: BLE001 - OCC's reader errors
         r.fail("geometry.file", str(path.name), f"cannot be read by Netgen OCC ({err})")
+    if not len(shape.faces):
+        r.fail("geometry.file", path.name, "has no faces or solids that Netgen OCC can read")
     names = {f.name for f in shape.faces} | {e.name for e in shape.edges}
     for key, h in local.items():
         hits = [f for f in shape.faces if f.name == key] + [e for e in shape.edges
@@ -669,6 +680,12 @@ def _initial(r, ini, known, has_outline):
         if isinstance(v, str):
             out["expressions"][key] = _expression(v, f"initial.{key}", r)
         elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            from .physics import field_classes
+
+            lo, hi = next(c.initial_range[key] for c in field_classes()
+                          if key in c.initial_range)
+            if not lo <= v <= hi:
+                r.fail(f"initial.{key}", v, f"must lie in [{lo:g}, {hi:g}]")
             out["values"][key] = float(v)
         else:
             r.fail(f"initial.{key}", v, "must be a number or an expression of x, y, z")

@@ -109,6 +109,9 @@ def _write(tmp_path, text, name="s.toml"):
     (GOOD.replace("end_time = 1.0", "end_time = 1.0\noutput_times = [0.5, 2.0]"),
      ["timing.output_times", "end_time = 1"]),
     (GOOD + '[initial]\nphi = "1 - exp(-x / q)"\n', ["initial.phi", "unknown name 'q'"]),
+    (GOOD + "[initial]\nd = 2.0\n", ["initial.d = 2.0", "must lie in [0, 1]"]),
+    (GOOD + "[outputs]\nprobe = [0.0, 0.0, 0.0]\n", ["outputs.probe = [0.0, 0.0, 0.0]",
+                                                   "2D geometry"]),
 ])
 def test_bad_input_names_the_entry(tmp_path, monkeypatch, text, needles):
     """One line: the file, the entry, its value and what is allowed; no mesh is built
