@@ -385,11 +385,12 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         output_times = tuple(t for t in output_times if t <= timing["end_time"])
     else:
         _check_instants(r, "timing.output_tau", output_times, timing["end_time"])
+    landing = _with_kinks(output_times, boundary, timing["end_time"])
     scene = Scene(mesh=mesh, material=material, physics=physics,
                   end_time=timing["end_time"], dt=timing["dt"],
                   temperature=boundary["temperature"], convection=boundary["convection"],
                   heat_flux=boundary["heat_flux"], displacement=tuple(boundary["displacement"]),
-                  pins=tuple(pins), initial=init, output_times=tuple(output_times),
+                  pins=tuple(pins), initial=init, output_times=landing,
                   name=name, **_recipe(solver, physics, timing["dt"]))
     try:
         scene.validate()
@@ -400,6 +401,21 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
                 description=description, extra={"scene_file": str(path.resolve())})
     return case
+
+
+def _with_kinks(times, boundary, end) -> tuple:
+    """The output instants and the kinks of every table and ramp inside (0, end): the
+    step control lands on all of them (``Scene.output_times``), outputs are written at
+    the instants only (``Case.instants``)."""
+    values = [*boundary["temperature"].values(), *boundary["heat_flux"].values(),
+              *(c.T_bath for c in boundary["convection"].values()),
+              *(bc.value for bc in boundary["displacement"])]
+    out = list(times)
+    for f in values:
+        for t in getattr(f, "kinks", ()):
+            if 0 < t < end and not any(abs(t - s) <= 1e-9 * max(abs(s), t) for s in out):
+                out.append(t)
+    return tuple(sorted(out))
 
 
 def _physics(r, value):

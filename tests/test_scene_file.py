@@ -156,6 +156,22 @@ def test_csv_and_inline_tables_agree(tmp_path):
         assert a(t) == b(t)
 
 
+def test_kinks_of_the_protocols_are_landed_on(tmp_path):
+    """The times of a table's rows and a ramp's ends join the step control's landing times
+    (Scene.output_times), not the output instants; the run steps onto each of them."""
+    text = ('physics = ["thermal"]\n' + GOOD.replace(
+        "temperature = 193.0", "temperature = [[0.0, 273.0], [0.3, 250.0], [0.7, 193.0]]")
+        .replace("[boundary.top]", "[boundary.bottom]\nheat_flux = {from = 0.0, to = 10.0, "
+                 "rate = 20.0}\n[boundary.top]"))
+    case = load_scene(_write(tmp_path, text))
+    assert case.scene.output_times == (0.0, 0.3, 0.5, 0.7, 1.0)
+    assert case.instants == (0.0, 1.0)
+    sim = nc.Simulation(case.scene)
+    times = [sim.t for _ in sim.steps()]
+    for kink in (0.3, 0.5, 0.7):
+        assert any(abs(t - kink) < 1e-12 for t in times), (kink, times)
+
+
 def test_step_file_with_local_size(tmp_path):
     """A STEP solid meshed by Netgen: named faces are boundaries, local_maxh refines one."""
     from netgen import occ
