@@ -186,6 +186,12 @@ def test_step_file_with_local_size(tmp_path):
                              "b.toml")).scene.mesh
     assert coarse.dim == 3 and "cold" in coarse.GetBoundaries()
     assert fine.ne > 2 * coarse.ne
+    plate = occ.WorkPlane().Rectangle(4e-3, 2e-3).Face()  # a face: a 2D mesh, named edges
+    plate.edges.Min(occ.X).name = "cold"
+    plate.WriteStep(str(tmp_path / "part.step"))
+    flat = load_scene(_write(tmp_path, base.format(local="local_maxh = {cold = 2e-4}\n"),
+                             "c.toml")).scene.mesh
+    assert flat.dim == 2 and set(flat.GetBoundaries()) == {"cold", "default"}
 
 
 def test_cryovial_file_runs_in_3d():
