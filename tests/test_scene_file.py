@@ -249,3 +249,17 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["ngcryo: error: bad.toml: geometry.n = 0: must be an integer >= 1"]
+
+
+def test_documented_examples_are_valid_toml():
+    """Every TOML block of docs/scene-files.md parses, and its 3D example is the shipped
+    cryovial.toml."""
+    import re
+    import tomllib
+
+    text = (ROOT / "docs" / "scene-files.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", text, re.DOTALL)
+    assert len(blocks) > 10
+    parsed = [tomllib.loads(b) for b in blocks]
+    with open(shipped_scenes()["cryovial"], "rb") as fh:
+        assert parsed[-1] == tomllib.load(fh)
