@@ -84,7 +84,7 @@ def _write(tmp_path, text, name="s.toml"):
     return p
 
 
-@pytest.mark.parametrize("text, needles", [
+BAD = [
     (GOOD.replace("temperature = 193.0", "temprature = 193.0"),
      ["boundary.top.temprature = 193.0", "did you mean 'temperature'"]),
     (GOOD.replace("[timing]", "[timming]"), ["timming", "did you mean 'timing'"]),
@@ -112,7 +112,10 @@ def _write(tmp_path, text, name="s.toml"):
     (GOOD + "[initial]\nd = 2.0\n", ["initial.d = 2.0", "must lie in [0, 1]"]),
     (GOOD + "[outputs]\nprobe = [0.0, 0.0, 0.0]\n", ["outputs.probe = [0.0, 0.0, 0.0]",
                                                    "2D geometry"]),
-])
+]
+
+
+@pytest.mark.parametrize("text, needles", BAD, ids=[n[0] for _, n in BAD])
 def test_bad_input_names_the_entry(tmp_path, monkeypatch, text, needles):
     """One line: the file, the entry, its value and what is allowed; no mesh is built
     for entries that do not need one."""
