@@ -86,8 +86,8 @@ def _parser() -> argparse.ArgumentParser:
                          "value and the allowed range")
     r = command("run", "run one of the paper's representative cases (paper section 5)")
     r.add_argument("case", type=_case_or_scene_file(cases), metavar="CASE",
-                   help="the case (ngcryo list) or a scene file ending in .toml "
-                        "(docs/scene-files.md)")
+                   help="the case (ngcryo list), a shipped scene (e.g. cryovial) or a scene "
+                        "file ending in .toml (docs/scene-files.md)")
     r.add_argument("--out", default=None, help="output folder (default: results/CASE)")
     r.add_argument("--mesh-size", type=float, default=None,
                    help=f"mesh size; {sizes}")
@@ -328,13 +328,20 @@ def _converge(args) -> int:
 
 
 def _case_or_scene_file(cases):
-    """argparse type of ``run``'s CASE: a registered case or a path ending in .toml."""
+    """argparse type of ``run``'s CASE: a registered case, a path ending in .toml, or the
+    name of a scene file shipped with ngcryo (``ngcryo/scenes/``: its path)."""
+    from .scene_file import shipped_scenes
+
+    shipped = {n: str(p) for n, p in shipped_scenes().items() if n not in cases}
+
     def check(value: str) -> str:
         if value in cases or value.endswith(".toml"):
             return value
+        if value in shipped:
+            return shipped[value]
         raise argparse.ArgumentTypeError(
-            f"invalid choice: {value!r} (choose from {', '.join(map(repr, cases))}, or a "
-            "scene file ending in .toml)")
+            f"invalid choice: {value!r} (choose from {', '.join(map(repr, cases))}, a "
+            f"shipped scene {', '.join(map(repr, shipped))} or a scene file ending in .toml)")
     return check
 
 

@@ -744,6 +744,8 @@ def _timing(r, t, end_time, dt):
     end = float(end if end_time is None else end_time)
     step = r.number(t, "dt", "timing", default=min(0.25, end), low=0, low_open=True)
     step = float(step if dt is None else dt)
+    if end_time is not None and dt is None:  # a shorter run: its steps at most its length
+        step = min(step, end)
     if step > end:
         r.fail("timing.dt", step, f"must not exceed end_time = {end:g}")
     if "output_times" in t and "output_tau" in t:

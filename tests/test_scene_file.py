@@ -84,6 +84,7 @@ def _write(tmp_path, text, name="s.toml"):
     return p
 
 
+#: scene files with one bad entry, and what the one-line message must contain
 BAD = [
     (GOOD.replace("temperature = 193.0", "temprature = 193.0"),
      ["boundary.top.temprature = 193.0", "did you mean 'temperature'"]),
@@ -252,6 +253,14 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["ngcryo: error: bad.toml: geometry.n = 0: must be an integer >= 1"]
+
+
+def test_cli_names_the_shipped_scenes():
+    """``ngcryo run cryovial`` is the shipped file; a registered case stays a case."""
+    from ngcryo.cli import _parser
+
+    assert _parser().parse_args(["run", "cryovial"]).case == str(shipped_scenes()["cryovial"])
+    assert _parser().parse_args(["run", "case1"]).case == "case1"
 
 
 def test_documented_examples_are_valid_toml():
