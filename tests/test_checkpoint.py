@@ -246,6 +246,8 @@ def _compare_runs(a, b, tol=1e-7):
             assert sb[key] == pytest.approx(sa[key], rel=tol, abs=1e-12), key
         elif key in series:  # {"end", "peak", "peak_time"} of series.csv
             assert sb[key] == pytest.approx(sa[key], rel=tol, abs=1e-12), key
+        elif key == "provenance":  # (the commit of a working tree may move between runs)
+            assert {**sb[key], "git_commit": None} == {**sa[key], "git_commit": None}, key
         else:
             assert sb[key] == sa[key], key
     for name in ("profiles.csv", "series.csv"):
