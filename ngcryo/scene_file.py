@@ -148,8 +148,11 @@ class _Reader:
 
     # -- values of time ------------------------------------------------------------------
     def time_function(self, value, entry: str, kind: str):
-        """A number, an inline table ``[[t, v], ...]``, ``{csv = "file"}`` or a ramp
-        ``{from, to, rate, start}``: a float or a :class:`PiecewiseLinear`."""
+        """A number, an inline table ``[[t, v], ...]``, ``{csv = "file"}``, a ramp
+        ``{from, to, rate, start}`` or an expression of x, y, z (constant in time): a
+        float, a :class:`PiecewiseLinear` or a CoefficientFunction."""
+        if isinstance(value, str):
+            return _expression(value, entry, self)()
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             self._check_values(np.array([float(value)]), value, entry, kind)
             return float(value)
@@ -169,7 +172,8 @@ class _Reader:
             return PiecewiseLinear((float(start), float(start) + abs(b - a) / rate),
                                    (float(a), float(b)))
         self.fail(entry, value, f"must be a number, a table [[t, value], ...], {{csv = "
-                  f"\"file.csv\"}} or a ramp {{from, to, rate, start}} ({_UNITS[kind]})")
+                  f"\"file.csv\"}}, a ramp {{from, to, rate, start}} or an expression of x, "
+                  f"y, z ({_UNITS[kind]})")
 
     def _table(self, rows, entry, kind, shown):
         ok = isinstance(rows, list) and len(rows) >= 1 and all(

@@ -111,6 +111,8 @@ BAD = [
      ["timing.output_times", "end_time = 1"]),
     (GOOD + '[initial]\nphi = "1 - exp(-x / q)"\n', ["initial.phi", "unknown name 'q'"]),
     (GOOD + "[initial]\nd = 2.0\n", ["initial.d = 2.0", "must lie in [0, 1]"]),
+    (GOOD.replace("temperature = 193.0", 'temperature = "193 + q"'),
+     ["boundary.top.temperature = '193 + q'", "unknown name 'q'"]),
     (GOOD + "[outputs]\nprobe = [0.0, 0.0, 0.0]\n", ["outputs.probe = [0.0, 0.0, 0.0]",
                                                    "2D geometry"]),
 ]
@@ -158,6 +160,14 @@ def test_csv_and_inline_tables_agree(tmp_path):
     assert c == PiecewiseLinear((0.0, 10.0), (273.0, 193.0))
     for t in np.linspace(0.0, 12.0, 25):
         assert a(t) == b(t)
+
+
+def test_a_boundary_value_may_vary_in_space(tmp_path):
+    """An expression of x, y, z as a boundary value: a CoefficientFunction of the place."""
+    text = GOOD.replace("temperature = 193.0", 'temperature = "193 + 1000 * x"')
+    scene = load_scene(_write(tmp_path, text)).scene
+    T = scene.temperature["top"]
+    assert T(scene.mesh(0.004, 0.01)) == pytest.approx(197.0, rel=1e-12)
 
 
 def test_kinks_of_the_protocols_are_landed_on(tmp_path):
