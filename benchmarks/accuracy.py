@@ -357,8 +357,8 @@ def report_reference(out: Path) -> str:
     lines = ["\n**Case I on edge-graded meshes (beta = 1.5), the finest levels on the symmetric "
              "quarter: max d**\n",
              "| t [s] | " + " | ".join(f"{n}²" for n in levels) + " | observed order | "
-             "limit | error of 32² | error of 128² |",
-             "|---|" + "---|" * (len(levels) + 4)]
+             "limit | error of 32² | error of 128² | error of 256² |",
+             "|---|" + "---|" * (len(levels) + 5)]
     for t in REFERENCE_INSTANTS:
         by_n = {}
         for r in runs:
@@ -372,10 +372,10 @@ def report_reference(out: Path) -> str:
         if rr["reliable"]:
             order, limit = f"{rr['order']:.2f} ({finest[0]}–{finest[-1]}²)", rr["limit"]
             errors = [f"{(by_n[n] - limit) / limit:+.1%}" if n in by_n else ""
-                      for n in (32, 128)]
+                      for n in (32, 128, 256)]
             limit_text = f"{limit:.5f}"
         else:
-            order, limit_text, errors = "not asymptotic", "", ["", ""]
+            order, limit_text, errors = "not asymptotic", "", ["", "", ""]
         lines.append(f"| {t:g} | " + " | ".join(cells) + f" | {order} | {limit_text} | "
                      + " | ".join(errors) + " |")
     return "\n".join(lines)
