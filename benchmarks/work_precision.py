@@ -166,6 +166,10 @@ def report(end: float, out: Path) -> str:
     base = next((r["cpu"] for r in records if r["method"] == "graded"
                  and r["level"] == LEVELS["graded"][0]), records[0]["cpu"])
     rows = []
+    order = {m: k for k, m in enumerate(LEVELS)}
+    records = sorted(records, key=lambda r: (order.get(r["method"], 99),
+                                             r["level"] if r["method"] != "adaptive"
+                                             else -r["level"]))
     for r in records:
         rows.append(dict(r, error=(r["d_max"] - limit) / limit, time_ratio=r["cpu"] / base))
     lines = ["| method | level | cells (mean) | steps | max d | error vs limit | CPU time (x "
@@ -174,8 +178,11 @@ def report(end: float, out: Path) -> str:
         level = f"{r['level'] * 1e6:g} µm" if r["method"] == "adaptive" else f"{r['level']}²"
         lines.append(f"| {r['method']} | {level} | {r['cells_mean']:.0f} | {r['steps']} | "
                      f"{r['d_max']:.5f} | {100 * r['error']:+.1f} % | {r['time_ratio']:.2f} |")
+    spread = abs(ref["values"][-1] - ref["values"][-2]) / abs(limit)
     lines.append(f"\nReference: max d at t = {end:g} s, Richardson limit {limit:.5f} of graded "
-                 f"{ref['levels']} (order {ref['order'] or float('nan'):.2f}).")
+                 f"{ref['levels']} (order {ref['order'] or float('nan'):.2f}; the last change "
+                 f"of that sequence is {100 * spread:.1f} % of it, so errors below that are "
+                 "not resolved).")
     table = "\n".join(lines)
     (out / f"work-precision-case1-{end:g}s.json").write_text(json.dumps(
         {"end_time": end, "reference": ref, "rows": rows}, indent=1))
