@@ -41,7 +41,7 @@ VARIANTS = {
     "pressure, graded, l = 1 mm": ("pressure", 1.5, 0.0, 4, {"l": 1e-3}),
     "pressure, graded, beta x 16": ("pressure", 1.5, 0.0, 4, {"beta": 16 * 4e-3}),
     # the lower-left quarter of the graded n x n mesh with symmetry conditions on its cuts
-    # (Case I is symmetric about both mid-lines): the same mesh there, a quarter of the cost
+    # (case1(quarter=True)): the same mesh there, a quarter of the cost
     "pressure, graded, quarter": ("pressure", 1.5, 0.0, 4),
 }
 #: (variant, cells per side, end time [s]) of each grid
@@ -139,29 +139,6 @@ def _key(variant: str, n: int, end: float) -> str:
     return f"{variant.replace(', ', '-').replace(' ', '')}_n{n}_t{end:g}"
 
 
-def quarter_scene(scene, n: int, grading: float):
-    """Case I's ``scene`` on the lower-left quarter [0, L/2]^2 of the graded n x n mesh
-    (n even): cold edges left and bottom, symmetry on the cuts (u_1 = 0 on x = L/2,
-    u_2 = 0 on y = L/2, no heat flux: the natural conditions of T, phi and d), no pins."""
-    from ngsolve import Mesh
-    from ngsolve.meshes import MakeStructured2DMesh
-
-    from ngcryo.cases import L_R, T_COLD
-    from ngcryo.geometry import MATERIAL, edge_grading
-    from ngcryo.scene import DisplacementBC
-
-    if n % 2:
-        raise ValueError(f"quarter: n = {n}: must be even")
-    f = edge_grading(grading)
-    mesh = MakeStructured2DMesh(quads=True, nx=n // 2, ny=n // 2,
-                                mapping=lambda x, y: (L_R * f(x / 2), L_R * f(y / 2)))
-    mesh.ngmesh.SetMaterial(1, MATERIAL)
-    return dataclasses.replace(scene, mesh=Mesh(mesh.ngmesh),
-                               temperature={"left|bottom": T_COLD},
-                               displacement=(DisplacementBC("right", 0, 0.0),
-                                             DisplacementBC("top", 1, 0.0)), pins=())
-
-
 def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
     ``time_factor`` scales the substep cap and the damage increment."""
@@ -178,13 +155,11 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     kw = {"grading": grading, **overrides}
     if ramp:
         kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
-    case = case1(n=n, end_time=end, **kw)
+    case = case1(n=n, end_time=end, quarter=variant.endswith("quarter"), **kw)
     case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
                              case.scene.time_step.target_change["d"] * time_factor)
-    if variant.endswith("quarter"):
-        case.scene = quarter_scene(case.scene, n, grading)
     # the history rule is fixed by the simulation (2 x the displacement order): swapped here
     ngcryo.simulation.DamageField = lambda **_: DamageField(history_order=history_order)
     try:

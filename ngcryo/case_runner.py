@@ -102,7 +102,8 @@ class RunInterrupted(RuntimeError):
 
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
               substep=None, damage_increment=None, refine: int = 0,
-              history_energy: str | None = None, grading: float | None = None) -> Case:
+              history_energy: str | None = None, grading: float | None = None,
+              quarter: bool = False) -> Case:
     """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
     resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
 
@@ -112,7 +113,8 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     together (``ngcryo converge``). ``grading``: case1/case2's cells graded towards the
     edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
     ``history_energy``: ``Scene.history_energy`` (None keeps
-    the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation)."""
+    the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
+    ``quarter``: case1 on its symmetric quarter (:func:`ngcryo.cases.case1`)."""
     if name not in REGISTRY:
         raise ValueError(f"case {name!r}: allowed {sorted(REGISTRY)}")
     spec = REGISTRY[name]
@@ -128,6 +130,11 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
             raise ValueError(f"grading = {grading!r}: only {' and '.join(graded)} have a "
                              f"graded mesh, not {name}")
         kw["grading"] = grading
+    if quarter:
+        if not spec.accepts("quarter"):
+            raise ValueError(f"quarter = {quarter!r}: only case1 is symmetric about both "
+                             f"mid-lines, not {name}")
+        kw["quarter"] = True
     if mesh_size is not None:
         kw[spec.size_parameter] = mesh_size
     if dt is not None:

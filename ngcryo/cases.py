@@ -240,25 +240,31 @@ def with_time_resolution(case: Case, substep: float | None = None,
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
-                 boundary_temperature=None, refine=0, grading=0.0) -> Case:
+                 boundary_temperature=None, refine=0, grading=0.0, quarter=False) -> Case:
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
-    mesh = refine_uniformly(square_mesh(L_R, n=n, grading=grading), refine)
+    mesh = refine_uniformly(square_mesh(L_R, n=n, grading=grading, quarter=quarter), refine)
     dist = _min(_min(x, L_R - x), _min(y, L_R - y))
     end = end_time if end_time is not None else 34.2
     instants = (0.0, 0.1 * t_R, 0.2 * t_R)
+    cold = "left|bottom" if quarter else "left|right|top|bottom"
+    line_end = L_R / 2 if quarter else L_R
+    if quarter:  # symmetry on the cuts: no normal displacement, no flux (natural for T,
+        # phi, d); they hold the body, so no pins
+        displacement = (DisplacementBC("right", 0, 0.0), DisplacementBC("top", 1, 0.0))
+        pins = ()
     scene = _base_scene(mesh, material, end, dt,
-                        temperature={"left|right|top|bottom": T_COLD if boundary_temperature
+                        temperature={cold: T_COLD if boundary_temperature
                                      is None else boundary_temperature},
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
                         displacement=displacement, pins=pins, output_times=instants, name=name,
                         default_dt=0.25)
-    return Case(name, scene, ((0.0, L_R / 2), (L_R, L_R / 2)), instants, t_R)
+    return Case(name, scene, ((0.0, L_R / 2), (line_end, L_R / 2)), instants, t_R)
 
 
 def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
           boundary_temperature=None, refine: int = 0, grading: float = 0.0,
-          **overrides) -> Case:
+          quarter: bool = False, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
 
     ``refine``: split every cell that many times (h / 2^refine; every case builder takes it,
@@ -269,11 +275,16 @@ def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
     ``boundary_temperature`` [K] replaces the paper's constant T = 193 K on the whole
     boundary: a number or a callable of time, e.g. a linear cooling ramp 273 K -> 193 K at
     10 K/s, ``PiecewiseLinear((0.0, 8.0), (273.0, 193.0))``; None keeps 193 K.
+
+    ``quarter``: the case is symmetric about both mid-lines, so run only the lower-left
+    quarter of the n x n mesh (n even), with u_1 = 0 on x = L_R/2, u_2 = 0 on y = L_R/2 and
+    no heat flux there: the same cells and the same answer there at a quarter of the cost
+    (``tests/test_quarter_symmetry.py``); the profile line is the half from x = 0 to L_R/2.
     """
     pins = (Pin((L_R / 2, L_R / 2), (0, 1)), Pin((L_R, L_R / 2), (1,)))
     c = _square_case("case1", n, dt, end_time, overrides, pins=pins,
                      boundary_temperature=boundary_temperature, refine=refine,
-                     grading=grading)
+                     grading=grading, quarter=bool(quarter))
     c.description = "unconstrained freezing of a square sample"
     return c
 

@@ -111,6 +111,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--grading", type=float, default=None, metavar="BETA",
                    help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
+    r.add_argument("--quarter", action="store_true",
+                   help="case1: run the lower-left quarter with symmetry conditions on the "
+                        "cuts (the same answer on the same cells at a quarter of the cost; "
+                        "--mesh-size counts the whole square's cells, even)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
                         "(default) or pointwise from the displacement (mesh-dependent, "
@@ -257,7 +261,7 @@ def _resumed_options(args, given: dict) -> dict:
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
                       ("substep", "--substep"), ("damage_increment", "--damage-increment"),
                       ("refine", "--refine"), ("history_energy", "--history-energy"),
-                      ("grading", "--grading"), ("set", "--set")):
+                      ("grading", "--grading"), ("quarter", "--quarter"), ("set", "--set")):
         value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
@@ -356,6 +360,8 @@ def _refuse_case_options(args) -> None:
     if args.refine:
         raise ValueError(f"--refine: not for a scene file ({args.case}); set geometry.refine "
                          "in the file")
+    if args.quarter:
+        raise ValueError(f"--quarter: not for a scene file ({args.case})")
 
 
 def _run(args) -> int:
@@ -382,6 +388,8 @@ def _run(args) -> int:
         options["history_energy"] = args.history_energy
     if args.grading is not None:
         options["grading"] = _grading(args)
+    if args.quarter:
+        options["quarter"] = True
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
@@ -396,7 +404,8 @@ def _run(args) -> int:
         case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
                          options["set"], options.get("substep"),
                          options.get("damage_increment"), options.get("refine", 0),
-                         options.get("history_energy"), options.get("grading"))
+                         options.get("history_energy"), options.get("grading"),
+                         options.get("quarter", False))
     wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

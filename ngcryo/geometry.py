@@ -95,7 +95,8 @@ def edge_grading(beta: float):
     return lambda s: 0.5 * (1.0 + math.tanh(beta * (2.0 * s - 1.0)) / t)
 
 
-def square_mesh(side, n=None, maxh=None, quads=True, grading: float = 0.0):
+def square_mesh(side, n=None, maxh=None, quads=True, grading: float = 0.0,
+                quarter: bool = False):
     """Mesh of the square [0, side]^2.
 
     Parameters
@@ -114,6 +115,10 @@ def square_mesh(side, n=None, maxh=None, quads=True, grading: float = 0.0):
         Structured meshes only: cells graded towards all four edges by
         :func:`edge_grading` with this beta (edge cells 0.30 of the uniform size for
         1.5); 0 (default) is uniform.
+    quarter : bool
+        Structured meshes only: the lower-left quarter [0, side/2]^2 of the n x n mesh (n
+        even; its cells are those of the full mesh there), for a problem symmetric about
+        both mid-lines.
 
     Returns
     -------
@@ -136,13 +141,18 @@ def square_mesh(side, n=None, maxh=None, quads=True, grading: float = 0.0):
         from ngsolve.meshes import MakeStructured2DMesh
 
         f = edge_grading(grading)
-        mesh = MakeStructured2DMesh(quads=quads, nx=int(n), ny=int(n),
-                                    mapping=lambda x, y: (side * f(x), side * f(y)))
+        if quarter and int(n) % 2:
+            raise ValueError(f"square_mesh: quarter=True needs an even n, got n={n!r}")
+        m = int(n) // 2 if quarter else int(n)
+        s = 0.5 if quarter else 1.0  # the share of the reference square's map
+        mesh = MakeStructured2DMesh(quads=quads, nx=m, ny=m,
+                                    mapping=lambda x, y: (side * f(s * x), side * f(s * y)))
         ngmesh = mesh.ngmesh
         ngmesh.SetMaterial(1, MATERIAL)
         return Mesh(ngmesh)
-    if grading:
-        raise ValueError(f"square_mesh: grading = {grading!r} needs a structured mesh (n)")
+    if grading or quarter:
+        raise ValueError(f"square_mesh: grading = {grading!r}, quarter = {quarter!r} need a "
+                         "structured mesh (n)")
     maxh = _positive("maxh", maxh)
     face = occ.WorkPlane().Rectangle(side, side).Face()
     face.edges.Min(occ.Y).name = "bottom"

@@ -1,11 +1,12 @@
 """Case I is symmetric about both mid-lines of the square: its lower-left quarter with
-symmetry conditions on the cuts (benchmarks.accuracy.quarter_scene, the cheap route to the
-finest reference levels) must repeat the full run on the same cells."""
+symmetry conditions on the cuts (``case1(quarter=True)``, the cheap route to the finest
+reference levels) must repeat the full run on the same cells."""
 
 import numpy as np
+import pytest
 
-from benchmarks.accuracy import quarter_scene
 from ngcryo import Simulation
+from ngcryo.case_runner import make_case
 from ngcryo.cases import case1
 
 
@@ -17,10 +18,16 @@ def _run(scene):
 
 
 def test_quarter_with_symmetry_conditions_repeats_the_full_square():
-    full = case1(n=8, grading=1.5, end_time=0.5).scene
-    sim_full, d_full = _run(full)
-    sim_quarter, d_quarter = _run(quarter_scene(full, 8, 1.5))
+    sim_full, d_full = _run(case1(n=8, grading=1.5, end_time=0.5).scene)
+    sim_quarter, d_quarter = _run(case1(n=8, grading=1.5, end_time=0.5, quarter=True).scene)
     assert sim_quarter.mesh.ne * 4 == sim_full.mesh.ne
     assert [t for t, _ in d_quarter] == [t for t, _ in d_full]  # the same steps
     assert np.allclose([d for _, d in d_quarter], [d for _, d in d_full], rtol=1e-6, atol=0)
     assert d_full[-1][1] > 1e-3  # (there is damage to compare)
+
+
+def test_quarter_is_refused_where_it_does_not_hold():
+    with pytest.raises(ValueError, match="only case1"):
+        make_case("case2", quarter=True)
+    with pytest.raises(ValueError, match="even n"):
+        case1(n=7, quarter=True)
