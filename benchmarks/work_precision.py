@@ -52,13 +52,10 @@ def _key(method: str, level) -> str:
 
 
 def _crack_energy(sim) -> float:
-    from ngsolve import Grad, Integrate
+    """Gamma of the current state, as series.csv gives it."""
+    from ngcryo.output import SeriesRecorder
 
-    from ngcryo.constitutive import crack_density
-
-    d = sim.store.gf["d"]
-    return float(Integrate(crack_density(d, Grad(d), sim.scene.material.damage), sim.mesh,
-                           order=4))
+    return SeriesRecorder(sim).values()["crack_energy"]
 
 
 def one_run(method: str, level, end: float) -> dict:

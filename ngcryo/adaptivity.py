@@ -330,8 +330,6 @@ def history_transfer_error(sim: Simulation, mesh) -> dict:
     new mesh only refines the old one and back is the identity.)"""
     if "damage" not in sim.fields:
         raise ValueError("history_transfer_error: the scene has no damage field")
-    from ngsolve.comp import IntegrationRuleSpace
-
     H = sim.fields["damage"].history
     order = sim.fields["damage"].history_order
     there = GridFunction(IntegrationRuleSpace(mesh, order=order))
@@ -376,8 +374,7 @@ class AdaptiveRun:
         self.options = options
         self.adaptations = []
         self.sim = self._initial(scene)
-        self._front = front_points(self.sim.store.gf["phi"], self.sim.mesh,
-                                   options.phi_band)
+        self._front = self._front_now()
 
     def _initial(self, scene):
         mesh = self.base
@@ -392,8 +389,11 @@ class AdaptiveRun:
             mesh = new
         return sim
 
-    def _moved(self) -> bool:
-        front = front_points(self.sim.store.gf["phi"], self.sim.mesh, self.options.phi_band)
+    def _front_now(self) -> np.ndarray:
+        return front_points(self.sim.store.gf["phi"], self.sim.mesh, self.options.phi_band)
+
+    def _moved(self, front) -> bool:
+        """Whether ``front`` has left the middle of the band built around the last one."""
         if not len(front):
             return False
         if not len(self._front):
@@ -401,11 +401,13 @@ class AdaptiveRun:
         dist, _ = cKDTree(self._front).query(front)
         return float(dist.max()) > 0.5 * self.options.band
 
-    def adapt(self) -> None:
-        """Re-build the mesh around the current front and move the state onto it."""
+    def adapt(self, front=None) -> None:
+        """Re-build the mesh around the current front (``front``: its points, if already
+        found) and move the state onto it."""
         wall = _time.perf_counter()
         sim = self.sim
-        front = front_points(sim.store.gf["phi"], sim.mesh, self.options.phi_band)
+        if front is None:
+            front = self._front_now()
         damaged = None
         if self.options.h_damage is not None and "d" in sim.store.gf:
             pts, _ = _cells(sim.mesh)
@@ -431,10 +433,11 @@ class AdaptiveRun:
             for info in self.sim.steps():
                 advanced = True
                 yield info
-                if self._moved():
+                front = self._front_now()
+                if self._moved(front):
                     break
             else:
                 return
             if not advanced:
                 return
-            self.adapt()
+            self.adapt(front)
