@@ -4,22 +4,26 @@ as C++ (``compile="real"``), and the build time of the Simulation in each mode.
 
     python -m benchmarks.compile_modes --n 100 --repeats 5
 
-Prints a Markdown table (medians of ``repeats`` evaluations, in the same process and state:
-the initial state with dt = 0.02 s) for benchmarks/RESULTS.md.
+Medians of ``repeats`` evaluations, in the same process and state (the initial state with
+dt = 0.02 s); writes the record ``benchmarks/results/compile-modes.json`` (kind
+``compile-modes``), from which ``python -m benchmarks report`` renders the table of
+benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import statistics
 import time
 
-import ngsolve
-
 from ngcryo import cases
 from ngcryo.simulation import Simulation
+
+from . import report
+
+#: the state the evaluations are made in: t = 0, this step [s]
+DT = 0.02
 
 
 def measure(n: int, repeats: int) -> list[dict]:
@@ -30,7 +34,7 @@ def measure(n: int, repeats: int) -> list[dict]:
                                              compile=mode))
         sim.initialise()
         build = time.perf_counter() - t0
-        sim.dt.Set(0.02)
+        sim.dt.Set(DT)
         for block in sim.blocks:
             block.load()
             r = block.gf.vec.CreateVector()
@@ -49,33 +53,16 @@ def measure(n: int, repeats: int) -> list[dict]:
     return rows
 
 
-def table(rows: list[dict]) -> str:
-    fast = {r["block"]: r for r in rows if r["mode"] == "fast"}
-    lines = ["| block | unknowns | Apply fast [s] | Apply real [s] | ratio | tangent fast [s] "
-             "| tangent real [s] | ratio |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        if r["mode"] != "real":
-            continue
-        f = fast[r["block"]]
-        lines.append(f"| {r['block']} | {r['ndof']:,} | {f['apply']:.4f} | {r['apply']:.4f} | "
-                     f"{f['apply'] / r['apply']:.1f} | {f['tangent']:.4f} | {r['tangent']:.4f} "
-                     f"| {f['tangent'] / r['tangent']:.1f} |")
-    builds = {r["mode"]: r["build"] for r in rows}
-    lines.append("")
-    lines.append(f"Simulation build (spaces, forms, initial data): fast {builds['fast']:.1f} s, "
-                 f"real {builds['real']:.1f} s (the C++ build of every form).")
-    return "\n".join(lines)
-
-
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=100)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
     rows = measure(args.n, args.repeats)
-    print(f"Case I {args.n}x{args.n}; {platform.machine()}, Python {platform.python_version()}, "
-          f"NGSolve {ngsolve.__version__}; medians of {args.repeats}")
-    print(table(rows))
+    report.write("compile-modes", {
+        "kind": "compile-modes", "command": f"python -m benchmarks.compile_modes --n {args.n} "
+        f"--repeats {args.repeats}", **report.context(), "n": args.n, "dt": DT,
+        "repeats": args.repeats, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ import json
 import statistics
 import subprocess
 import sys
-from datetime import date
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -74,13 +73,46 @@ def per_call(entry: dict) -> dict:
             "other": other}
 
 
+def unit_costs(runs: list[dict]) -> dict:
+    """Per block of the workers' ``runs``: its unit, unknowns, calls per unit (of the first
+    run), the median over the runs of the mean cost per call, and the median wall per unit."""
+    r0 = runs[0]
+    out = {}
+    for name, unit in UNITS.items():
+        if name not in r0["blocks"]:
+            continue
+        e0 = r0["blocks"][name]
+        u = max(e0["solve_calls"], 1)  # the units done, of retried attempts too
+        costs = [per_call(r["blocks"][name]) for r in runs]
+        out[name] = {"unit": unit, "ndof": r0["dofs"][name]["ndof"],
+                     "calls": {k: e0[k] / u for k in ("iterations", "applies",
+                                                      "factorizations", "history_updates")},
+                     "cost": {k: statistics.median(c[k] for c in costs) for k in costs[0]},
+                     "other": statistics.median(c["other"] for c in costs) / u,
+                     "wall": statistics.median(r["blocks"][name]["solve_s"] for r in runs) / u}
+    return out
+
+
+#: what the record keeps of a whole run's summary.json (``--summary``)
+SUMMARY_KEYS = ("steps", "substeps", "passes", "retries", "step_wall", "block_wall")
+
+
+def projection(per_unit: dict, summary: dict) -> dict:
+    """block -> (projected, measured) wall of a whole run: the per-unit wall times the run's
+    units, against the run's measured block wall."""
+    units = {"substep": summary["substeps"], "pass": summary["passes"]}
+    return {name: (cost * units[UNITS[name]], summary["block_wall"].get(name, 0.0))
+            for name, cost in per_unit.items()}
+
+
 def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "",
              out_dir: Path | None = None) -> dict:
-    """Run the workers, append the cost table (and the projection) to RESULTS.md; the
-    workers' raw timers go to ``out_dir/case1-cost.json``."""
+    """Run the workers and write the record ``case1-cost.json`` (kind ``case1-cost``: the
+    workers' raw timers and, with ``summary``, that run's counts and the projection) to
+    ``out_dir`` (default benchmarks/results); render RESULTS.md."""
     from ngcryo import checkpoint
 
-    from .scaling import _append, _machine
+    from . import report
 
     whole = None
     if summary:  # checked before any run: the same mesh as the checkpoint
@@ -98,73 +130,14 @@ def run_cost(folder: str, steps: int, repeats: int, cmd: str, summary: str = "",
             raise RuntimeError(f"case1-cost worker failed:\n{p.stderr[-4000:]}")
         runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
         print(json.dumps(runs[-1]), flush=True)
-    r0 = runs[0]
-    lines = [f"\n## case1-cost ({date.today().isoformat()})\n",
-             f"Case I at {r0['n']}^2, {steps} steps from the checkpoint at t = "
-             f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s: {r0['substeps']} (T, phi) "
-             f"substeps, {r0['passes']} staggered passes, {r0['retries']} retried steps), after "
-             "one warm-up step, each repeat in a fresh process; operations timed by wrappers in "
-             "the worker (benchmarks/cost_model.py). Calls are per unit of work ((T, phi): "
-             "substep; mechanics, damage: staggered pass; the units of retried attempts "
-             "included); costs are medians over the repeats "
-             "of the mean per call; \"other\" (back-solves, norms, predictors, boundary data) "
-             "and the block's wall are per unit.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; {repeats} runs, window wall median "
-             f"{statistics.median(r['wall_s'] for r in runs):.1f} s, max d "
-             f"{r0['d_max']:.10g}.\n",
-             "| block | unknowns | unit | per unit: Newton its / residuals / factorizations "
-             "/ psi_0 updates | apply [s] | tangent assembly [s] | numeric factorization [s] "
-             "| psi_0 update [s] | other per unit [s] | wall per unit [s] |",
-             "| --- " * 10 + "|"]
-    per_unit = {}
-    for name, unit in UNITS.items():
-        if name not in r0["blocks"]:
-            continue
-        e0 = r0["blocks"][name]
-        u = max(e0["solve_calls"], 1)  # the units done, of retried attempts too
-        costs = [per_call(r["blocks"][name]) for r in runs]
-        med = {k: statistics.median(c[k] for c in costs) for k in costs[0]}
-        wall = statistics.median(r["blocks"][name]["solve_s"] for r in runs) / u
-        per_unit[name] = wall
-        lines.append(
-            f"| {name} | {r0['dofs'][name]['ndof']:,} | {unit} | {e0['iterations'] / u:.2f} / "
-            f"{e0['applies'] / u:.2f} / {e0['factorizations'] / u:.2f} / "
-            f"{e0['history_updates'] / u:.2f} | {med['apply']:.3f} | "
-            + (f"{med['assembly']:.3f} | {med['factorization']:.3f} | "
-               if e0["factorizations"] else "– | – | ")
-            + (f"{med['history']:.3f}" if e0["history_updates"] else "–")
-            + f" | {med['other'] / u:.3f} | {wall:.3f} |")
-    out = {"runs": runs, "per_unit_s": per_unit}
-    if summary:
-        out["projection"] = _projection(lines, per_unit, whole, summary)
-    _append(lines)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "case1-cost.json").write_text(json.dumps(out, indent=1))
+    per_unit = {name: c["wall"] for name, c in unit_costs(runs).items()}
+    out = {"kind": "case1-cost", "command": cmd, **report.context(), "steps": steps,
+           "repeats": repeats, "runs": runs, "per_unit_s": per_unit}
+    if whole is not None:
+        out.update(summary_path=summary, summary={k: whole[k] for k in SUMMARY_KEYS},
+                   projection=projection(per_unit, whole))
+    report.write("case1-cost", out, out_dir or report.RESULTS)
     return out
-
-
-def _projection(lines: list, per_unit: dict, s: dict, path: str) -> dict:
-    """Per-unit cost times a whole run's units, against that run's measured block walls."""
-    units = {"substep": s["substeps"], "pass": s["passes"]}
-    lines += ["", f"Projection on the whole run of `{path}` ({s['steps']} steps, "
-              f"{s['substeps']} substeps, {s['passes']} passes, {s['retries']} retries; "
-              f"its time stepping {s['step_wall']:.0f} s):", "",
-              "| block | units | projected [s] | measured [s] | measured / projected |",
-              "| --- " * 5 + "|"]
-    rows = {}
-    for name, cost in per_unit.items():
-        unit = UNITS[name]
-        projected = cost * units[unit]
-        measured = s["block_wall"].get(name, 0.0)
-        rows[name] = (projected, measured)
-        lines.append(f"| {name} | {units[unit]} {unit}{'es' if unit == 'pass' else 's'} | {projected:.0f} | {measured:.0f} | "
-                     f"{measured / projected:.2f} |")
-    total = sum(p for p, _ in rows.values())
-    lines.append(f"| all blocks | | {total:.0f} | "
-                 f"{sum(m for _, m in rows.values()):.0f} | "
-                 f"{sum(m for _, m in rows.values()) / total:.2f} |")
-    return rows
 
 
 if __name__ == "__main__":

@@ -105,12 +105,11 @@ def run_linear_solvers(sizes, repeats: int, out: Path, cmd: str) -> list[dict]:
     from ngcryo.io import write_csv
 
     from . import report
-    from .scaling import _machine
 
     rows = [dict(r, n=n) for n in sizes for r in measure(n, repeats)]
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "linear-solvers.csv", {k: [r[k] for r in rows] for k in rows[0]})
-    rec = {"kind": "linear-solvers", "command": cmd, "machine": _machine(),
+    rec = {"kind": "linear-solvers", "command": cmd, "machine": report.machine(),
            "repeats": repeats, "date": date.today().isoformat(), "rows": rows}
     (out / "linear-solvers.json").write_text(json.dumps(rec, indent=2) + "\n")
     report.main(["--results", str(out)])

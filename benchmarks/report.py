@@ -25,12 +25,86 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
 
 STANDARD = ("config", "wall_median_s", "wall_min_s", "wall_max_s", "error", "steps")
+
+
+def machine() -> str:
+    """The machine line of a record: architecture, cores, RAM, Python and NGSolve."""
+    import os
+    import platform
+
+    import ngsolve
+
+    return (f"{platform.machine()}, {os.cpu_count()} cores, "
+            f"{os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES') / 1024 ** 3:.0f} GB "
+            f"RAM, Python {platform.python_version()}, NGSolve {ngsolve.__version__}")
+
+
+def context() -> dict:
+    """What a new record stores about its run besides the data: machine, date, the code's
+    commit and the load average on the cores when the record is written."""
+    import os
+    import subprocess
+    from datetime import date
+
+    try:
+        code = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True,
+                              capture_output=True, check=False).stdout.strip()
+    except OSError:
+        code = ""
+    return {"machine": machine(), "date": date.today().isoformat(), "code": code,
+            "load": round(os.getloadavg()[0], 1)}
+
+
+def write(name: str, rec: dict, results: Path = RESULTS) -> Path:
+    """Store ``rec`` as ``results/<name>.json`` and render the page (``main([])``)."""
+    results.mkdir(parents=True, exist_ok=True)
+    path = Path(results) / f"{name}.json"
+    path.write_text(json.dumps(rec, indent=1) + "\n")
+    main(["--results", str(results)])
+    return path
+
+
+def _conditions(rec: dict) -> str:
+    """The run's conditions: the code it ran, the load on the machine, stated conditions, and
+    for a record made from an earlier page, where its values come from."""
+    parts = []
+    if rec.get("code"):
+        parts.append(f"code at {rec['code']}")
+    if rec.get("load") is not None:
+        parts.append(f"load average {rec['load']:g} when written")
+    if rec.get("conditions"):
+        parts.append(rec["conditions"])
+    line = "; ".join(parts)
+    line = (line[0].upper() + line[1:] + ".") if line else ""
+    if rec.get("provenance"):
+        line += (" " if line else "") + ("The values are from that command's stored run "
+                                         "(the record was made from the table it rendered "
+                                         "then).")
+    return line
+
+
+def _table(head: list, rows: list) -> list:
+    """Markdown table lines: a header of ``head`` and one line per row of cells."""
+    return (["| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
+            + ["| " + " | ".join(f"{c}" for c in r) + " |" for r in rows])
+
+
+def _page(*parts) -> str:
+    """Paragraphs (strings, or lists of lines such as tables) joined by blank lines; empty
+    parts left out, trailing blanks stripped."""
+    out = []
+    for part in parts:
+        if part:
+            out.append(part if isinstance(part, str) else "\n".join(part))
+    return "\n".join(line.rstrip() for line in "\n\n".join(out).splitlines())
 
 
 def _cell(v) -> str:
@@ -98,8 +172,196 @@ def render_linear_solvers(rec: dict) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+def render_compile_modes(rec: dict) -> str:
+    """Residual and tangent per block with the forms compiled by NGSolve or built as C++."""
+    rows = {(r["mode"], r["block"]): r for r in rec["rows"]}
+    table = []
+    for r in rec["rows"]:
+        if r["mode"] == "real":
+            f = rows[("fast", r["block"])]
+            table.append([r["block"], f"{r['ndof']:,}", f"{f['apply']:.4f}", f"{r['apply']:.4f}",
+                          f"{f['apply'] / r['apply']:.1f}", f"{f['tangent']:.4f}",
+                          f"{r['tangent']:.4f}", f"{f['tangent'] / r['tangent']:.1f}"])
+    build = {r["mode"]: r["build"] for r in rec["rows"]}
+    return _page(
+        f"One residual evaluation (`Apply`) and one tangent (`AssembleLinearization`) per block "
+        f"of Case I at {rec['n']} x {rec['n']} cells, forms compiled by NGSolve "
+        f"(`compile=\"fast\"`) or built as C++ (`compile=\"real\"`), same process and state "
+        f"(t = 0, dt = {rec['dt']:g} s); medians of {rec['repeats']}.",
+        f"Command: `{rec['command']}`; machine: {rec['machine']}. {_conditions(rec)}",
+        _table(["block", "unknowns", "Apply fast [s]", "Apply real [s]", "ratio",
+                "tangent fast [s]", "tangent real [s]", "ratio"], table),
+        f"Simulation build (spaces, forms, initial data): fast {build['fast']:.1f} s, real "
+        f"{build['real']:.1f} s (the C++ build of every form).")
+
+
+def render_case1_scaling(rec: dict) -> str:
+    """Case I's wall per block against the unknowns, and the fitted log-log exponents."""
+    from .scaling import _fits
+
+    rows = rec["rows"]
+    table = []
+    for r in rows:
+        nf = max(r["mech_factorizations"], 1)
+        table.append([
+            r["n"], f"{r['dofs_total']:,}",
+            f"{r['tp_dofs']:,} / {r['mech_dofs']:,} / {r['dam_dofs']:,}",
+            f"{r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-{r['wall_max_s']:.1f})",
+            f"{r['build_s']:.1f}", f"{r['steps']} ({r['step_retries']})",
+            f"{r['substeps']} ({r['substep_retries']})",
+            f"{r['tp_solve_s']:.1f}, {r['per_substep_s']:.3f}",
+            f"{r['mech_solve_s']:.1f}, {r['mech_iterations']}, {r['mech_factorizations']}",
+            f"{r['mech_linearize_s'] / nf:.2f} + {r['mech_factorize_only_s'] / nf:.2f}",
+            f"{r['dam_solve_s']:.1f}, {r['dam_iterations']}", f"{r['other_s']:.1f}",
+            f"{r['per_step_s']:.2f}", f"{r['peak_rss_gb']:.2f}", r["threaded"]])
+    fits = _fits(rows)
+    unit = [v for k, v in fits.items() if " per " in k and not k.startswith("wall")]
+    reps = ", ".join(f"{r['n']}$^2$: {r['repeats']}" for r in rows)
+    steps = sorted({r["steps"] for r in rows})
+    return _page(
+        f"{rec['description']}.",
+        f"Command: `{rec['command']}`; machine: {rec['machine']}; medians of runs per size "
+        f"({reps}). {_conditions(rec)}",
+        _table(["N", "dofs total", "(T,phi) / mech / damage dofs", "wall median [s] (min-max)",
+                "build [s]", "steps (retries)", "substeps (failed)",
+                "(T,phi) wall, per substep [s]", "mech wall [s], its, facts",
+                "mech lin + fact per fact [s]", "damage wall [s], its", "other [s]",
+                "per step [s]", "peak RSS [GB]", "threaded"], table),
+        fits and "Fitted exponents (log-log least squares over the sizes above; "
+                 "`python -m benchmarks.scaling replot END_TIME [STEM]` recomputes them with "
+                 "the CSV and PNG from the runs):",
+        fits and _table(["quantity", "exponent"], [[k, f"{v:.2f}"] for k, v in fits.items()]),
+        unit and f"Per unit of work (substep, Newton iteration, factorization) the "
+                          f"exponents are {min(unit):.2f}-{max(unit):.2f}"
+                          + ("." if len(steps) == 1 else
+                             f"; the sizes take {', '.join(str(r['steps']) for r in rows)} "
+                             f"accepted steps over the same {rec['end_time']:g} s, so the "
+                             "exponent of the whole run's wall is not a cost per unknown."))
+
+
+def render_case4_memory(rec: dict) -> str:
+    """Case IV's peak resident memory and wall after each phase of one fresh process."""
+    r = rec
+    stopped = r.get("stopped_step") or {}
+    how = ""
+    if "step_timed_out_after_s" in r:
+        how = (f"; the worker took longer than {r['step_timed_out_after_s']:g} s and was "
+               "stopped in the first step" + (", so the last phase is one mechanics assembly "
+                                              "+ factorization instead"
+                                              if r["phase"] == "factorize" else ""))
+    rows = [["interpreter + imports", "-", f"{r['rss_start_gb']:.2f}"],
+            ["meshing (kidney_mesh)", f"{r['mesh_s']:.1f}", f"{r['rss_mesh_gb']:.2f}"]]
+    if "case_s" in r:
+        rows += [["case4(): mesh again + initial phi distance field", f"{r['case_s']:.1f}",
+                  f"{r['rss_case_gb']:.2f}"],
+                 ["Simulation(): spaces, forms, initial data", f"{r['build_s']:.1f}",
+                  f"{r['rss_build_gb']:.2f}"]]
+    if r["phase"] == "step":
+        rows.append([f"first time step (dt = {r['step_dt']:.4g} s, {r['substeps']} substeps, "
+                     f"Newton its {r['newton_iterations']}, {r['factorizations']} "
+                     f"factorizations, {r['passes']} passes, {r['step_retries']} retries)",
+                     f"{r['step_s']:.1f}", f"{r['rss_step_gb']:.2f}"])
+    elif r["phase"] == "factorize":
+        rows.append([f"one mechanics assembly ({r['linearize_s']:.1f} s) + "
+                     f"{r.get('inverse', 'sparsecholesky')} factorization "
+                     f"({r['factorize_s']:.1f} s)", f"{r['step_s']:.1f}",
+                     f"{r['rss_step_gb']:.2f}"])
+    if "step_running_s" in stopped:
+        rows.append([f"first time step, stopped after {stopped['step_running_s']:.0f} s (last "
+                     f"progress report)", f"> {stopped['step_running_s']:.0f}",
+                     f">= {stopped['rss_step_gb']:.2f}"])
+    blocks = stopped.get("blocks") or r.get("blocks") or {}
+    dofs = ", ".join(f"{k} {v['ndof']:,}" for k, v in r.get("dofs", {}).items())
+    return _page(
+        f"Case IV (`case4(maxh=L_R/{r['divisor']:g})`) at the paper's mesh size, in one fresh "
+        "process: peak resident memory (`ru_maxrss`) after each phase (cumulative peaks) and "
+        "the wall of each phase.",
+        f"Command: `{r['command']}`; machine: {r['machine']}; one run{how}. {_conditions(r)}",
+        f"Mesh: {r['ne']:,} triangles, {r['nv']:,} vertices"
+        + (f"; dofs per block: {dofs}; threaded: {r['threaded']}." if dofs else "."),
+        _table(["phase", "wall [s]", "peak RSS after [GB]"], rows),
+        blocks and "Per block in the first step: " + "; ".join(
+            f"{k}: wall {v['solve_s']:.1f} s, {v['iterations']} its, {v['factorizations']} "
+            f"factorizations ({v['factorize_s']:.1f} s incl. {v['linearize_s']:.1f} s "
+            "assembly)" for k, v in blocks.items()) + ".")
+
+
+def render_case1_window(rec: dict) -> str:
+    """The same steps of Case I from a checkpoint per solver configuration."""
+    rows = rec["rows"]
+    r0 = rows[0]
+    table = [[r["config"], f"{r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-"
+              f"{r['wall_max_s']:.1f})", f"{r0['wall_median_s'] / r['wall_median_s']:.2f}x",
+              " / ".join(str(r["iterations"].get(b, 0)) for b in
+                         ("thermal+freezing", "mechanics", "damage")),
+              r["factorizations"], f"{r['d_max']:.10g}"] for r in rows]
+    return _page(
+        f"Case I at {r0['n']}^2, {rec['steps']} steps from the checkpoint at t = "
+        f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s, {r0['substeps']} (T, phi) substeps), "
+        "after one warm-up step; each run in a fresh process; parts of the solver switched "
+        "off again in the worker only; \"vs first\": the first configuration's wall over "
+        "the row's.",
+        f"Command: `{rec['command']}`; machine: {rec['machine']}; medians of "
+        f"{rec['repeats']} runs. {_conditions(rec)}",
+        _table(["configuration", "wall median [s] (min-max)", "vs first",
+                "Newton its (T,phi) / mech / damage", "factorizations", "max d"], table))
+
+
+def render_case1_cost(rec: dict) -> str:
+    """Cost per call of each solver operation per block, and its projection on a whole run."""
+    from .cost_model import projection, unit_costs
+
+    runs = rec["runs"]
+    r0 = runs[0]
+    costs = unit_costs(runs)
+    table = []
+    for name, c in costs.items():
+        k, cost = c["calls"], c["cost"]
+        table.append([name, f"{c['ndof']:,}", c["unit"],
+                      f"{k['iterations']:.2f} / {k['applies']:.2f} / {k['factorizations']:.2f} "
+                      f"/ {k['history_updates']:.2f}", f"{cost['apply']:.3f}",
+                      *((f"{cost['assembly']:.3f}", f"{cost['factorization']:.3f}")
+                        if k["factorizations"] else ("–", "–")),
+                      f"{cost['history']:.3f}" if k["history_updates"] else "–",
+                      f"{c['other']:.3f}", f"{c['wall']:.3f}"])
+    parts = [
+        f"Case I at {r0['n']}^2, {rec['steps']} steps from the checkpoint at t = "
+        f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s: {r0['substeps']} (T, phi) substeps, "
+        f"{r0['passes']} staggered passes, {r0['retries']} retried steps), after one warm-up "
+        "step, each repeat in a fresh process; operations timed by wrappers in the worker "
+        "(benchmarks/cost_model.py). Calls are per unit of work ((T, phi): substep; "
+        "mechanics, damage: staggered pass; the units of retried attempts included); costs "
+        "are medians over the repeats of the mean per call; \"other\" (back-solves, norms, "
+        "predictors, boundary data) and the block's wall are per unit.",
+        f"Command: `{rec['command']}`; machine: {rec['machine']}; {rec['repeats']} runs, "
+        f"window wall median {statistics.median(r['wall_s'] for r in runs):.1f} s, max d "
+        f"{r0['d_max']:.10g}. {_conditions(rec)}",
+        _table(["block", "unknowns", "unit", "per unit: Newton its / residuals / "
+                "factorizations / psi_0 updates", "apply [s]", "tangent assembly [s]",
+                "numeric factorization [s]", "psi_0 update [s]", "other per unit [s]",
+                "wall per unit [s]"], table)]
+    s = rec.get("summary")
+    if s:
+        proj = projection({name: c["wall"] for name, c in costs.items()}, s)
+        units = {"substep": s["substeps"], "pass": s["passes"]}
+        rows = [[name, f"{units[c['unit']]} {c['unit']}{'es' if c['unit'] == 'pass' else 's'}",
+                 f"{proj[name][0]:.0f}", f"{proj[name][1]:.0f}",
+                 f"{proj[name][1] / proj[name][0]:.2f}"] for name, c in costs.items()]
+        projected, measured = (sum(v[i] for v in proj.values()) for i in (0, 1))
+        rows.append(["all blocks", "", f"{projected:.0f}", f"{measured:.0f}",
+                     f"{measured / projected:.2f}"])
+        parts += [f"Projection on the whole run of `{rec['summary_path']}` ({s['steps']} "
+                  f"steps, {s['substeps']} substeps, {s['passes']} passes, {s['retries']} "
+                  f"retries; its time stepping {s['step_wall']:.0f} s):",
+                  _table(["block", "units", "projected [s]", "measured [s]",
+                          "measured / projected"], rows)]
+    return _page(*parts)
+
+
 RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain,
-             "linear-solvers": render_linear_solvers}
+             "linear-solvers": render_linear_solvers, "compile-modes": render_compile_modes,
+             "case1-scaling": render_case1_scaling, "case4-memory": render_case4_memory,
+             "case1-window": render_case1_window, "case1-cost": render_case1_cost}
 
 
 def records(results: Path) -> dict:

@@ -15,15 +15,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
 import resource
 import statistics
 import subprocess
 import sys
 import time
-from datetime import date
 from pathlib import Path
+
+from . import report
 
 HERE = Path(__file__).resolve().parent
 
@@ -331,7 +330,9 @@ def run_case1_scaling(sizes, end_time, repeats, large_repeats, out: Path, cmd: s
     fits = _fits(rows)
     _write_csv(out / f"{stem}.csv", rows)
     _plot_scaling(out / f"{stem}.png", rows, fits, end_time, fixed_dt)
-    _append_case1(rows, fits, end_time, cmd, fixed_dt)
+    report.write(stem, {"kind": "case1-scaling", "command": cmd, **report.context(),
+                        "description": _case1_description(end_time, fixed_dt),
+                        "end_time": end_time, "fixed_dt": fixed_dt, "rows": rows})
     return rows
 
 
@@ -435,56 +436,20 @@ def replot(out: Path, end_time: float, stem: str = "case1-scaling") -> dict:
     return fits
 
 
-def _machine() -> str:
-    import ngsolve
+def _case1_description(end_time: float, fixed_dt: float) -> str:
+    """What a case1-scaling run does (its record's description)."""
+    from ngcryo.cases import DEFAULTS
 
-    return (f"{platform.machine()}, {os.cpu_count()} cores, "
-            f"{os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES') / 1024 ** 3:.0f} GB "
-            f"RAM, Python {platform.python_version()}, NGSolve {ngsolve.__version__}")
-
-
-def _append(lines: list[str]) -> None:
-    with open(HERE / "RESULTS.md", "a") as fh:
-        fh.write("\n".join(lines) + "\n")
-
-
-def _append_case1(rows, fits, end_time, cmd, fixed_dt=0.0) -> None:
-    reps = ", ".join(f"{r['n']}$^2$: {r['repeats']}" for r in rows)
     what = (f"`case1(n=N, dt={fixed_dt:g}, end_time={end_time:g})` with `time_step = "
             f"TimeStepOptions()`: fixed mechanics/damage steps and (T, phi) substeps of "
             f"{fixed_dt:g} s, no damage-increment control, so every N does the same steps"
             if fixed_dt > 0 else
             f"`case1(n=N, end_time={end_time:g})`, the case defaults: multirate (T, phi) "
-            f"substeps <= 0.02 s, damage-controlled mechanics/damage steps <= 0.25 s")
-    lines = [f"\n## case1-scaling{' fixed steps' if fixed_dt > 0 else ''} "
-             f"({date.today().isoformat()})\n",
-             f"Case I ({what}) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` (building "
-             f"the spaces and forms excluded, column build), each run in a fresh process; "
-             f"per-block walls by wrapping `Block.solve`, tangent assembly and factorization "
-             f"by wrapping `newton._factorize` in the benchmark process.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; medians of runs per size ({reps}).\n",
-             "| N | dofs total | (T,phi) / mech / damage dofs | wall median [s] (min-max) "
-             "| build [s] | steps (retries) | substeps (failed) | (T,phi) wall, per substep [s] "
-             "| mech wall [s], its, facts | mech lin + fact per fact [s] | damage wall [s], its "
-             "| other [s] | per step [s] | peak RSS [GB] | threaded |",
-             "| --- " * 15 + "|"]
-    for r in rows:
-        nf = max(r["mech_factorizations"], 1)
-        lines.append(
-            f"| {r['n']} | {r['dofs_total']:,} | {r['tp_dofs']:,} / {r['mech_dofs']:,} / "
-            f"{r['dam_dofs']:,} | {r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-"
-            f"{r['wall_max_s']:.1f}) | {r['build_s']:.1f} | {r['steps']} "
-            f"({r['step_retries']}) | {r['substeps']} ({r['substep_retries']}) | "
-            f"{r['tp_solve_s']:.1f}, {r['per_substep_s']:.3f} | {r['mech_solve_s']:.1f}, "
-            f"{r['mech_iterations']}, {r['mech_factorizations']} | "
-            f"{r['mech_linearize_s'] / nf:.2f} + {r['mech_factorize_only_s'] / nf:.2f} | "
-            f"{r['dam_solve_s']:.1f}, {r['dam_iterations']} | {r['other_s']:.1f} | "
-            f"{r['per_step_s']:.2f} | {r['peak_rss_gb']:.2f} | {r['threaded']} |")
-    if fits:
-        lines += ["", "Fitted exponents (log-log least squares over the sizes above):", "",
-                  "| quantity | exponent |", "| --- | --- |"]
-        lines += [f"| {k} | {v:.2f} |" for k, v in fits.items()]
-    _append(lines)
+            f"substeps <= {DEFAULTS.substep:g} s, damage-controlled mechanics/damage steps")
+    return (f"Case I ({what}) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` "
+            "(building the spaces and forms excluded, column build), each run in a fresh "
+            "process; per-block walls by wrapping `Block.solve`, tangent assembly and "
+            "factorization by wrapping `newton._factorize` in the benchmark process")
 
 
 def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str,
@@ -500,61 +465,9 @@ def run_case4_memory(divisor: float, phase: str, out: Path, cmd: str,
         r = {**_spawn(["case4", repr(divisor), "factorize"]),
              "step_timed_out_after_s": timeout, "stopped_step": r}
         print(json.dumps(r, indent=1), flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "case4-memory.json", "w") as fh:
-        json.dump(r, fh, indent=1)
-    if phase != "mesh":
-        _append_case4(r, cmd)
+    report.write("case4-memory", {"kind": "case4-memory", "command": cmd,
+                                  **report.context(), **r}, out)
     return r
-
-
-def _append_case4(r, cmd) -> None:
-    dofs = ", ".join(f"{k} {v['ndof']:,}" for k, v in r["dofs"].items())
-    lines = [f"\n## case4-memory ({date.today().isoformat()})\n",
-             f"Case IV (`case4(maxh=L_R/{r['divisor']:g})`) at the paper's mesh size, in one "
-             f"fresh process: peak resident memory (`ru_maxrss`) after each phase "
-             f"(cumulative peaks) and the wall of each phase.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; one run"
-             + (f"; the worker took longer than {r['step_timed_out_after_s']:g} s and was "
-                f"stopped in the first step"
-                + (", so the last phase is one mechanics assembly + factorization instead"
-                   if r["phase"] == "factorize" else "")
-                if "step_timed_out_after_s" in r else "") + ".\n",
-             f"Mesh: {r['ne']:,} triangles, {r['nv']:,} vertices (paper: 316,782 triangles); "
-             f"dofs per block: {dofs}; threaded: {r['threaded']}.\n",
-             "| phase | wall [s] | peak RSS after [GB] |", "| --- | --- | --- |",
-             f"| interpreter + imports | - | {r['rss_start_gb']:.2f} |",
-             f"| meshing (kidney_mesh) | {r['mesh_s']:.1f} | {r['rss_mesh_gb']:.2f} |",
-             f"| case4(): mesh again + initial phi distance field | {r['case_s']:.1f} | "
-             f"{r['rss_case_gb']:.2f} |",
-             f"| Simulation(): spaces, forms, initial data | {r['build_s']:.1f} | "
-             f"{r['rss_build_gb']:.2f} |"]
-    if r["phase"] == "stopped":
-        pass  # only the stopped step's progress line below
-    elif r["phase"] == "step":
-        lines.append(f"| first time step (dt = {r['step_dt']:.4g} s, {r['substeps']} "
-                     f"substeps, Newton its {r['newton_iterations']}, "
-                     f"{r['factorizations']} factorizations, {r['passes']} passes, "
-                     f"{r['step_retries']} retries) | {r['step_s']:.1f} | "
-                     f"{r['rss_step_gb']:.2f} |")
-    else:
-        solver = r.get("inverse", "sparsecholesky")
-        lines.append(f"| one mechanics assembly ({r['linearize_s']:.1f} s) + {solver} "
-                     f"factorization ({r['factorize_s']:.1f} s) | {r['step_s']:.1f} | "
-                     f"{r['rss_step_gb']:.2f} |")
-    stopped = r.get("stopped_step")
-    if stopped and "step_running_s" in stopped:
-        lines.append(f"| first time step, stopped after {stopped['step_running_s']:.0f} s "
-                     f"(last progress report) | > {stopped['step_running_s']:.0f} | "
-                     f">= {stopped['rss_step_gb']:.2f} |")
-        r = {**r, "blocks": stopped.get("blocks")}
-    blocks = r.get("blocks") or {}
-    if blocks:
-        lines += ["", "Per block in the first step: " + "; ".join(
-            f"{k}: wall {v['solve_s']:.1f} s, {v['iterations']} its, {v['factorizations']} "
-            f"factorizations ({v['factorize_s']:.1f} s incl. {v['linearize_s']:.1f} s "
-            f"assembly)" for k, v in blocks.items()) + "."]
-    _append(lines)
 
 
 def main(argv) -> int:

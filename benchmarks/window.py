@@ -19,7 +19,6 @@ import statistics
 import subprocess
 import sys
 import time
-from datetime import date
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -83,9 +82,9 @@ def worker(folder: str, steps: int, flags: bool, symmetric: bool, first_step: bo
 
 
 def run_window(folder: str, steps: int, repeats: int, cmd: str, last: int = 0) -> list[dict]:
-    """Time the configurations (the last ``last`` of ``CONFIGS``, all if 0); append the
-    table to RESULTS.md ("vs first": the ratio to the first configuration run)."""
-    from .scaling import _append, _machine
+    """Time the configurations (the last ``last`` of ``CONFIGS``, all if 0); write the record
+    ``results/case1-window.json`` (kind ``case1-window``) and render RESULTS.md."""
+    from . import report
 
     configs = list(CONFIGS.items())[-last if last else 0:]
     results = {label: [] for label, _ in configs}
@@ -104,23 +103,8 @@ def run_window(folder: str, steps: int, repeats: int, cmd: str, last: int = 0) -
         rows.append({"config": label, **results[label][-1],
                      "wall_median_s": statistics.median(walls),
                      "wall_min_s": min(walls), "wall_max_s": max(walls)})
-    r0 = rows[0]
-    lines = [f"\n## case1-window ({date.today().isoformat()})\n",
-             f"Case I at {r0['n']}^2, {steps} steps from the checkpoint at t = "
-             f"{r0['t_start']:.4g} s (to {r0['t_end']:.4g} s, {r0['substeps']} (T, phi) "
-             "substeps), after one warm-up step; each run in a fresh process; parts of the "
-             "solver switched off again in the worker only.\n",
-             f"Command: `{cmd}`; machine: {_machine()}; medians of {repeats} runs.\n",
-             "| configuration | wall median [s] (min-max) | vs first | Newton its (T,phi) / mech "
-             "/ damage | factorizations | max d |", "| --- " * 6 + "|"]
-    for r in rows:
-        its = r["iterations"]
-        lines.append(
-            f"| {r['config']} | {r['wall_median_s']:.1f} ({r['wall_min_s']:.1f}-"
-            f"{r['wall_max_s']:.1f}) | {r0['wall_median_s'] / r['wall_median_s']:.2f}x | "
-            f"{its.get('thermal+freezing', 0)} / {its.get('mechanics', 0)} / "
-            f"{its.get('damage', 0)} | {r['factorizations']} | {r['d_max']:.10g} |")
-    _append(lines)
+    report.write("case1-window", {"kind": "case1-window", "command": cmd, **report.context(),
+                                  "steps": steps, "repeats": repeats, "rows": rows})
     return rows
 
 
