@@ -114,7 +114,8 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
     ``history_energy``: ``Scene.history_energy`` (None keeps
     the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
-    ``quarter``: case1 on its symmetric quarter (:func:`ngcryo.cases.case1`)."""
+    ``quarter``: case1 or case2 on its symmetric quarter (:func:`ngcryo.cases.case1`,
+    :func:`ngcryo.cases.case2`)."""
     if name not in REGISTRY:
         raise ValueError(f"case {name!r}: allowed {sorted(REGISTRY)}")
     spec = REGISTRY[name]
@@ -132,8 +133,9 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
         kw["grading"] = grading
     if quarter:
         if not spec.accepts("quarter"):
-            raise ValueError(f"quarter = {quarter!r}: only case1 is symmetric about both "
-                             f"mid-lines, not {name}")
+            symmetric = [n for n, sp in REGISTRY.items() if sp.accepts("quarter")]
+            raise ValueError(f"quarter = {quarter!r}: only {' and '.join(symmetric)} have a "
+                             f"symmetric quarter, not {name}")
         kw["quarter"] = True
     if mesh_size is not None:
         kw[spec.size_parameter] = mesh_size

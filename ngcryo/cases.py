@@ -240,7 +240,11 @@ def with_time_resolution(case: Case, substep: float | None = None,
 
 
 def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
-                 boundary_temperature=None, refine=0, grading=0.0, quarter=False) -> Case:
+                 boundary_temperature=None, refine=0, grading=0.0, quarter=False,
+                 quarter_displacement=()) -> Case:
+    """A square case; ``quarter``: its lower-left quarter, held by ``quarter_displacement``
+    (the symmetry conditions on the cuts x = L_R/2 ("right") and y = L_R/2 ("top")) in
+    place of ``displacement`` and ``pins``."""
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     mesh = refine_uniformly(square_mesh(L_R, n=n, grading=grading, quarter=quarter), refine)
@@ -249,10 +253,9 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
     instants = (0.0, 0.1 * t_R, 0.2 * t_R)
     cold = "left|bottom" if quarter else "left|right|top|bottom"
     line_end = L_R / 2 if quarter else L_R
-    if quarter:  # symmetry on the cuts: no normal displacement, no flux (natural for T,
-        # phi, d); they hold the body, so no pins
-        displacement = (DisplacementBC("right", 0, 0.0), DisplacementBC("top", 1, 0.0))
-        pins = ()
+    if quarter:  # symmetry on the cuts: no flux (natural for T, phi, d); the cuts' normal
+        # displacement conditions hold the body, so no pins
+        displacement, pins = quarter_displacement, ()
     scene = _base_scene(mesh, material, end, dt,
                         temperature={cold: T_COLD if boundary_temperature
                                      is None else boundary_temperature},
@@ -282,23 +285,33 @@ def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
     (``tests/test_quarter_symmetry.py``); the profile line is the half from x = 0 to L_R/2.
     """
     pins = (Pin((L_R / 2, L_R / 2), (0, 1)), Pin((L_R, L_R / 2), (1,)))
+    symmetry = (DisplacementBC("right", 0, 0.0), DisplacementBC("top", 1, 0.0))
     c = _square_case("case1", n, dt, end_time, overrides, pins=pins,
                      boundary_temperature=boundary_temperature, refine=refine,
-                     grading=grading, quarter=bool(quarter))
+                     grading=grading, quarter=bool(quarter), quarter_displacement=symmetry)
     c.description = "unconstrained freezing of a square sample"
     return c
 
 
 def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
           boundary_temperature=None, refine: int = 0, grading: float = 0.0,
-          **overrides) -> Case:
+          quarter: bool = False, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
-    ``boundary_temperature`` as in :func:`case1`."""
+    ``boundary_temperature``, ``grading`` and ``refine`` as in :func:`case1`.
+
+    ``quarter``: the lower-left quarter. The case is symmetric about x = L_R/2, and about
+    y = L_R/2 up to a rigid translation: mirroring the deformation about the mid-line and
+    shifting it by 0.02 L_R maps u_2 to 0.02 L_R - u_2 and the boundary conditions onto
+    themselves, so u_2 = 0.01 L_R on the cut y = L_R/2 and u_1 = 0 on x = L_R/2
+    (``tests/test_quarter_symmetry.py``).
+    """
     disp = (DisplacementBC("bottom", 1, 0.0), DisplacementBC("top", 1, 0.02 * L_R))
+    symmetry = (DisplacementBC("bottom", 1, 0.0), DisplacementBC("right", 0, 0.0),
+                DisplacementBC("top", 1, 0.01 * L_R))
     c = _square_case("case2", n, dt, end_time, overrides, displacement=disp,
                      pins=(Pin((L_R / 2, 0.0), (0,)),),
                      boundary_temperature=boundary_temperature, refine=refine,
-                     grading=grading)
+                     grading=grading, quarter=bool(quarter), quarter_displacement=symmetry)
     c.description = "constrained freezing of a square sample"
     return c
 

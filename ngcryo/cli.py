@@ -112,7 +112,7 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
     r.add_argument("--quarter", action="store_true",
-                   help="case1: run the lower-left quarter with symmetry conditions on the "
+                   help="case1/case2: run the lower-left quarter with symmetry conditions on the "
                         "cuts (the same answer on the same cells at a quarter of the cost; "
                         "--mesh-size counts the whole square's cells, even)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,

@@ -1,13 +1,14 @@
-"""Case I is symmetric about both mid-lines of the square: its lower-left quarter with
-symmetry conditions on the cuts (``case1(quarter=True)``, the cheap route to the finest
-reference levels) must repeat the full run on the same cells."""
+"""Case I is symmetric about both mid-lines of the square, Case II about x = L_R/2 and, up
+to a rigid translation, about y = L_R/2: their lower-left quarters with symmetry conditions
+on the cuts (``quarter=True``, the cheap route to the finest reference levels) must repeat
+the full runs on the same cells."""
 
 import numpy as np
 import pytest
 
 from ngcryo import Simulation
 from ngcryo.case_runner import make_case
-from ngcryo.cases import case1
+from ngcryo.cases import case1, case2
 
 
 def _run(scene):
@@ -17,9 +18,10 @@ def _run(scene):
     return sim, out
 
 
-def test_quarter_with_symmetry_conditions_repeats_the_full_square():
-    sim_full, d_full = _run(case1(n=8, grading=1.5, end_time=0.5).scene)
-    sim_quarter, d_quarter = _run(case1(n=8, grading=1.5, end_time=0.5, quarter=True).scene)
+@pytest.mark.parametrize("case", [case1, case2], ids=["case1", "case2"])
+def test_quarter_with_symmetry_conditions_repeats_the_full_square(case):
+    sim_full, d_full = _run(case(n=8, grading=1.5, end_time=0.5).scene)
+    sim_quarter, d_quarter = _run(case(n=8, grading=1.5, end_time=0.5, quarter=True).scene)
     assert sim_quarter.mesh.ne * 4 == sim_full.mesh.ne
     assert [t for t, _ in d_quarter] == [t for t, _ in d_full]  # the same steps
     assert np.allclose([d for _, d in d_quarter], [d for _, d in d_full], rtol=1e-6, atol=0)
@@ -27,7 +29,7 @@ def test_quarter_with_symmetry_conditions_repeats_the_full_square():
 
 
 def test_quarter_is_refused_where_it_does_not_hold():
-    with pytest.raises(ValueError, match="only case1"):
-        make_case("case2", quarter=True)
+    with pytest.raises(ValueError, match="only case1 and case2"):
+        make_case("case3", quarter=True)
     with pytest.raises(ValueError, match="even n"):
         case1(n=7, quarter=True)
