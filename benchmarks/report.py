@@ -85,9 +85,11 @@ def _conditions(rec: dict) -> str:
     line = "; ".join(parts)
     line = (line[0].upper() + line[1:] + ".") if line else ""
     if rec.get("provenance"):
-        line += (" " if line else "") + ("The values are from that command's stored run "
-                                         "(the record was made from the table it rendered "
-                                         "then).")
+        which = ("the stored runs of the commands above" if len(
+            {r.get("command") for r in rec.get("rows", [])} - {None}) > 1
+            else "that command's stored run")
+        line += (" " if line else "") + (f"The values are from {which} (the record was made "
+                                         "from the page's earlier table).")
     return line
 
 
@@ -358,10 +360,129 @@ def render_case1_cost(rec: dict) -> str:
     return _page(*parts)
 
 
+def _n(v, fmt=",") -> str:
+    """``v`` formatted by ``fmt``, or a dash for a value not measured (None)."""
+    return "–" if v is None else format(v, fmt)
+
+
+def _duration(seconds: float) -> str:
+    """``1,914 s (31 min 54 s)``; from an hour on, ``3,788 s (1 h 3 min)``."""
+    m, sec = divmod(round(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{seconds:,.0f} s (" + (f"{h} h {m} min" if h else f"{m} min {sec} s") + ")"
+
+
+def _blocks(values, fmt=",") -> str:
+    """Per-block values (thermal+freezing / mechanics / damage), or a dash."""
+    if not values:
+        return "–"
+    return " / ".join(_n(values.get(b), fmt) for b in ("thermal+freezing", "mechanics",
+                                                        "damage"))
+
+
+#: kind -> the table's columns (header, cell of a row) of :func:`render_runs`
+COLUMNS = {
+    "whole-runs": [
+        ("case", lambda r: r["label"]), ("code", lambda r: r["code"]),
+        ("steps (retries)", lambda r: f"{r['steps']} ({r['retries']})"),
+        ("substeps (retried)", lambda r: f"{r['substeps']}" + (
+            "" if r["substep_retries"] is None else f" ({r['substep_retries']})")),
+        ("Newton its (T,φ) / mech / damage", lambda r: _blocks(r["newton_iterations"])),
+        ("time stepping [s]", lambda r: f"{r['step_wall']:,.0f}"),
+        ("block walls (T,φ) / mech / damage [s]", lambda r: _blocks(r["block_wall"], ",.0f")),
+        ("whole process", lambda r: _duration(r["process_wall_s"])),
+        ("CPU [s]", lambda r: f"{r['cpu_s']:,.0f}"),
+        ("peak RSS [GB]", lambda r: f"{r['peak_rss_gb']:.2f}"),
+        ("max d", lambda r: f"{r['d_max']:.5g}")],
+    "time-resolution": [
+        ("run", lambda r: r["label"]), ("N", lambda r: r["n"]),
+        ("largest substep H [s]", lambda r: f"{r['substep']:g}"),
+        ("d increment per step", lambda r: f"{r['d_target']:g}"),
+        ("steps", lambda r: r["steps"]), ("substeps", lambda r: r["substeps"]),
+        *((f"max d at {t} s" if t == "0.5" else f"at {t} s",
+           lambda r, t=t: _n(r["d_at"].get(t), ".5f")) for t in ("0.5", "1", "3")),
+        ("wall [s]", lambda r: f"{r['wall']:,.0f}")],
+    "step-predictor": [
+        ("run", lambda r: f"{r['label']}, {'on' if r['predictor'] else 'off'}"),
+        ("mechanics its", lambda r: f"{r['newton_iterations']['mechanics']:,}"),
+        ("mechanics factorizations", lambda r: r["block_factorizations"]["mechanics"]),
+        ("mechanics wall [s]", lambda r: _n(r["block_wall_s"]["mechanics"], ".1f")),
+        ("max d", lambda r: f"{r['d_max']:.10g}")],
+    "scheme-cost": [
+        ("scheme", lambda r: r["config"]),
+        ("wall median [s] (runs)", lambda r: f"{statistics.median(r['walls']):.1f} ("
+                                             + ", ".join(f"{w:.1f}" for w in r["walls"]) + ")"),
+        ("steps", lambda r: r["steps"]), ("substeps", lambda r: r["substeps"]),
+        ("max d", lambda r: f"{r['d_max']:.6f}")],
+}
+
+
+def _scheme_cost_ratio(rec: dict) -> str:
+    """The second configuration's median wall over the first's, against the runs' spread."""
+    med = [statistics.median(r["walls"]) for r in rec["rows"]]
+    spread = max(abs(w / m - 1.0) for r, m in zip(rec["rows"], med) for w in r["walls"])
+    return (f"{rec['rows'][1]['config']} over {rec['rows'][0]['config']}: ratio of the median "
+            f"walls {med[1] / med[0]:.2f}; the runs lie within ±{100 * spread:.0f} % of their "
+            "medians.")
+
+
+def _row_conditions(rec: dict) -> str:
+    """One line per row that states its own conditions."""
+    return "\n".join(f"* {r['label']}: {r['conditions']}." for r in rec["rows"]
+                      if r.get("conditions"))
+
+
+def _time_resolution_spread(rec: dict) -> str:
+    """The spread of max d over the time resolutions on the finest mesh, and the change of
+    max d per mesh halving at the first row's time resolution."""
+    rows = rec["rows"]
+    finest = max(r["n"] for r in rows)
+    spread = []
+    for t in rows[0]["d_at"]:
+        d = [r["d_at"][t] for r in rows if r["n"] == finest and r["d_at"].get(t) is not None]
+        if len(d) > 1:
+            spread.append(f"±{50 * (max(d) - min(d)) / (sum(d) / len(d)):.0f} % at {t} s")
+    ref = {k: rows[0][k] for k in ("substep", "d_target")}
+    last = list(rows[0]["d_at"])[-1]
+    mesh = sorted((r["n"], r["d_at"][last]) for r in rows
+                  if all(r[k] == v for k, v in ref.items()) and r["d_at"].get(last) is not None)
+    out = []
+    if spread:
+        out.append(f"At {finest}² the time resolutions give max d within " + ", ".join(spread)
+                   + " of their mean.")
+    if len(mesh) > 2:
+        out.append(f"At the time resolution of the first row, max d at {last} s changes by "
+                   + ", ".join(f"{b[1] - a[1]:+.3f}" for a, b in zip(mesh, mesh[1:]))
+                   + " per halving of the mesh size ("
+                   + ", ".join(f"{n}²: {d:.3f}" for n, d in mesh) + ").")
+    return " ".join(out)
+
+
+#: kind -> a paragraph after the table, computed from the record
+AFTER = {"scheme-cost": _scheme_cost_ratio, "whole-runs": _row_conditions,
+         "time-resolution": _time_resolution_spread}
+
+
+def render_runs(rec: dict) -> str:
+    """A table of runs, one row each, with the columns :data:`COLUMNS` gives its kind: the
+    description, the command(s) (the rows' own when each row is one command) and the
+    machine, then the table and what :data:`AFTER` computes from it."""
+    commands = list(dict.fromkeys(r["command"] for r in rec["rows"] if "command" in r))
+    cols = COLUMNS[rec["kind"]]
+    return _page(
+        f"{rec['description']}" + (":" if commands else "."),
+        commands and ["    " + c for c in commands],
+        ("Machine" if commands else f"Command: `{rec['command']}`; machine")
+        + f": {rec['machine']}. {_conditions(rec)}",
+        _table([h for h, _ in cols], [[cell(r) for _, cell in cols] for r in rec["rows"]]),
+        AFTER.get(rec["kind"], lambda r: "")(rec))
+
+
 RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain,
              "linear-solvers": render_linear_solvers, "compile-modes": render_compile_modes,
              "case1-scaling": render_case1_scaling, "case4-memory": render_case4_memory,
-             "case1-window": render_case1_window, "case1-cost": render_case1_cost}
+             "case1-window": render_case1_window, "case1-cost": render_case1_cost,
+             **{kind: render_runs for kind in COLUMNS}}
 
 
 def records(results: Path) -> dict:

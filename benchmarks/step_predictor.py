@@ -7,10 +7,13 @@
 its scene has the predictor off, this switches it on and off);
 ``--size`` the mesh size of ``ngcryo run`` (cells per edge for cases I-II, maxh [m] for
 III-IV; default the case's); ``--steps`` stops after N steps
-(default: the whole run). Each setting runs in this process, one after the other; prints
-one JSON line per setting (Newton iterations and factorizations per block, passes,
-retries, substeps, block walls, max d). The counts are deterministic; the walls are one
-run each (benchmarks/RESULTS.md, "Step predictor on and off").
+(default: the whole run); ``--label`` names the scene in the table (default from the
+arguments). Each setting runs in this process, one after the other; prints one JSON line per
+setting (Newton iterations and factorizations per block, passes, retries, substeps, block
+walls, max d) and puts both as rows of the record ``benchmarks/results/step-predictor.json``
+(kind ``step-predictor``; rows of the same command replaced), from which
+``python -m benchmarks report`` renders benchmarks/RESULTS.md, "Step predictor on and off".
+The counts are deterministic; the walls are one run each.
 """
 
 from __future__ import annotations
@@ -19,6 +22,14 @@ import argparse
 import dataclasses
 import json
 import time
+
+from . import report
+
+NAME = "step-predictor"
+
+
+DESCRIPTION = ("The mechanics step predictor (`TimeStepOptions.step_predictor`) switched off "
+               "and on in the same scene, one run each")
 
 
 def _scene(case_name: str, size):
@@ -62,12 +73,28 @@ def main(argv=None) -> int:
     p.add_argument("case", choices=("case1", "case2", "case3", "case4", "sent"))
     p.add_argument("--size", type=float, default=None)
     p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--label", default="", help="the scene's name in the table")
     args = p.parse_args(argv)
     size = args.size
     if size is not None and args.case in ("case1", "case2"):
         size = int(size)
+    command = " ".join(["python -m benchmarks.step_predictor", args.case]
+                       + ([f"--size {size:g}"] if size is not None else [])
+                       + ([f"--steps {args.steps}"] if args.steps else []))
+    label = args.label or (f"{args.case}" + (f" size {size:g}" if size is not None else "")
+                           + (f", {args.steps} steps" if args.steps else ", whole run"))
+    rows = []
     for predictor in (False, True):
-        print(json.dumps(run(args.case, size, args.steps, predictor)), flush=True)
+        rows.append({"label": label, "command": command,
+                     **run(args.case, size, args.steps, predictor)})
+        print(json.dumps(rows[-1]), flush=True)
+    path = report.RESULTS / f"{NAME}.json"
+    rec = json.loads(path.read_text()) if path.exists() else {
+        "kind": "step-predictor", "command": "python -m benchmarks.step_predictor CASE "
+        "[--size S] [--steps N]", "description": DESCRIPTION, "rows": []}
+    rec.update(report.context())
+    rec["rows"] = [r for r in rec["rows"] if r["command"] != command] + rows
+    report.write(NAME, rec)
     return 0
 
 

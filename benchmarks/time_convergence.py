@@ -15,7 +15,10 @@ mesh and time resolution", were made with these runs. ``--scheme``: the (T, phi)
 time discretization (``TimeStepOptions.substep_scheme``: backward-euler or bdf2);
 ``--[no-]sample-history``: ``TimeStepOptions.sample_history``; both default to the case's
 (bdf2, on; ``--scheme backward-euler --no-sample-history`` is backward Euler with the
-history sampled at the step ends only).
+history sampled at the step ends only). ``--record LABEL`` also puts the run as the row
+``LABEL`` of the record ``benchmarks/results/case1-time-resolution.json`` (kind
+``time-resolution``: max d at 0.5, 1 and 3 s, interpolated linearly in the history), which
+``python -m benchmarks report`` renders into "Case I: max d against mesh and time resolution".
 """
 
 from __future__ import annotations
@@ -23,9 +26,41 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 
+from . import report
 from .solver_options import fixed_steps
+
+NAME = "case1-time-resolution"
+#: the instants [s] of the record's max d columns
+INSTANTS = (0.5, 1.0, 3.0)
+
+
+def d_at(history, t: float):
+    """max d at ``t``, interpolated linearly between the history's steps (None past its end)."""
+    for (t0, d0), (t1, d1) in zip([(0.0, 0.0)] + history[:-1], history):
+        if t0 <= t <= t1:
+            return d0 + (d1 - d0) * (t - t0) / (t1 - t0)
+    return None
+
+
+def record(label: str, out: dict, argv: list[str]) -> None:
+    """Put the run ``out`` as the row ``label`` of the record NAME and render the page."""
+    path = report.RESULTS / f"{NAME}.json"
+    rec = json.loads(path.read_text()) if path.exists() else {
+        "kind": "time-resolution", "command": "python -m benchmarks.time_convergence adaptive "
+        "N END [--substep H] [--d-target X] --record LABEL",
+        "description": "Max d of Case I, one run each", "rows": []}
+    rec.update(report.context())
+    row = {"label": label, "command": " ".join(["python -m benchmarks.time_convergence",
+                                                 *argv]),
+           "n": out["n"], "substep": out["substep"], "d_target": out["d_target"],
+           "steps": out["steps"], "substeps": out["substeps"], "wall": out["wall"],
+           "d_at": {f"{t:g}": d_at(out["history"], t) for t in INSTANTS},
+           "history": out["history"]}
+    rec["rows"] = [r for r in rec["rows"] if r["label"] != label] + [row]
+    report.write(NAME, rec)
 
 
 def _scene(args):
@@ -68,6 +103,9 @@ def main(argv=None) -> dict:
                    help="(T, phi) substep scheme (default: the case's, bdf2)")
     p.add_argument("--sample-history", action=argparse.BooleanOptionalAction, default=None,
                    help="H also at the substep ends (default: the case's, on)")
+    p.add_argument("--record", default="", metavar="LABEL",
+                   help=f"also store the run as the row LABEL of results/{NAME}.json")
+    argv = sys.argv[1:] if argv is None else argv
     args = p.parse_args(argv)
     if args.mode == "fixed":
         if args.dt is None or args.substep_fixed is None:
@@ -84,6 +122,12 @@ def main(argv=None) -> dict:
                substeps=sum(i.report.substeps for i in sim.history),
                wall=time.perf_counter() - start, history=history)
     print(json.dumps(out))
+    if args.record:  # the command without --record LABEL
+        rest = [a for a in argv if not a.startswith("--record=")]
+        if "--record" in rest:
+            i = rest.index("--record")
+            rest = rest[:i] + rest[i + 2:]
+        record(args.record, out, rest)
     return out
 
 
