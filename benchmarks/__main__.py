@@ -13,11 +13,16 @@
     python -m benchmarks run case1-window --checkpoint DIR [--steps 6] [--repeats 3] [--last K]
     python -m benchmarks run case1-cost --checkpoint DIR [--steps 6] [--repeats 3]
                                         [--summary RUN/summary.json]   (benchmarks/cost_model.py)
-    python -m benchmarks.time_convergence fixed|adaptive N END ...   (one Case I run, JSON)
+    python -m benchmarks.time_convergence fixed|adaptive N END ... [--record LABEL]
+                                                        (one Case I run, JSON)
     python -m benchmarks.merge_point [--substep H] [--dt DT] ...   (one Case II run, JSON)
     python -m benchmarks.scheme_cost REPEATS N END   (backward Euler vs BDF2 + sampling, medians)
+    python -m benchmarks.step_predictor CASE [--size S] [--steps N]   (predictor off and on)
+    python -m benchmarks.compile_modes [--n 100] [--repeats 5]   (forms: fast vs C++)
+    python -m benchmarks.whole_runs LABEL RUN/summary.json TIME.log --command CMD
+                                                        (a whole run at the paper's resolution)
     python -m benchmarks.mkl_gain [--repeats 3]   (the main job with and without MKL's pardiso)
-    python -m benchmarks report [--check]   (RESULTS.md's tables from results/*.json)
+    python -m benchmarks report [--check]   (RESULTS.md from results/*.json)
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the
 error (deterministic). Writes ``<name>.csv``, ``<name>.png`` (log-log error vs wall time) in

@@ -4,11 +4,16 @@
                                 [--check]
 
 Every ``results/*.json`` with a ``kind`` this module renders (:data:`RENDERERS`) is one
-table: the part of the page between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``
-is replaced by its rendering (NAME is the file's stem); a record without markers on the
-page gets a new section ``## NAME`` at the end. The prose around the markers (notes,
-headings) is kept. ``--check`` changes nothing and exits 1 when the page differs from the
-rendering (the test suite runs it).
+table (or a few): the part of the page between ``<!-- results:NAME -->`` and
+``<!-- /results:NAME -->`` is replaced by its rendering (NAME is the file's stem); a record
+without markers on the page gets a new section ``## NAME`` at the end. The prose around the
+markers (notes, headings) is kept. ``--check`` changes nothing and exits 1 when the page
+differs from the rendering or a ``## `` section has no markers (the test suite runs it).
+
+Every record has a ``kind`` and the ``command`` that produced it (for a table of several
+commands, their pattern, and each row its own ``command``), the ``machine``, and optionally
+``code`` (the commit), ``load``, ``conditions`` and ``provenance`` (a record made from the
+page's earlier table: its renderer says the values are from that command's stored run).
 
 Kinds:
 
@@ -17,7 +22,23 @@ Kinds:
 * ``mkl-gain`` (``python -m benchmarks.mkl_gain``): the main job with and without MKL's
   pardiso, interleaved in one process;
 * ``linear-solvers`` (``python -m benchmarks run linear-solvers``): the direct solvers on
-  Case I's tangents.
+  Case I's tangents;
+* ``compile-modes`` (``python -m benchmarks.compile_modes``): residual and tangent per block
+  with the forms compiled by NGSolve or built as C++;
+* ``case1-scaling`` (``python -m benchmarks run case1-scaling [--fixed-dt S]``): Case I's
+  wall per block against the unknowns, with the log-log exponents fitted here;
+* ``case4-memory`` (``python -m benchmarks run case4-memory``): Case IV's peak memory per
+  phase at the paper's mesh size;
+* ``case1-window`` (``python -m benchmarks run case1-window``): the same steps from a
+  checkpoint per solver configuration;
+* ``case1-cost`` (``python -m benchmarks run case1-cost``): cost per call of each solver
+  operation and its projection on a whole run;
+* tables of runs, one row each (:func:`render_runs`, columns in :data:`COLUMNS`):
+  ``whole-runs`` (``python -m benchmarks.whole_runs``: whole runs at the paper's
+  resolution), ``time-resolution`` (``python -m benchmarks.time_convergence ... --record
+  LABEL``: Case I's max d against mesh and time resolution), ``step-predictor``
+  (``python -m benchmarks.step_predictor``) and ``scheme-cost``
+  (``python -m benchmarks.scheme_cost``).
 """
 
 from __future__ import annotations
@@ -70,6 +91,18 @@ def write(name: str, rec: dict, results: Path = RESULTS) -> Path:
     path.write_text(json.dumps(rec, indent=1) + "\n")
     main(["--results", str(results)])
     return path
+
+
+def write_rows(name: str, rows: list, replaces, new: dict, update: dict | None = None,
+               results: Path = RESULTS) -> Path:
+    """Put ``rows`` into the record ``name`` (``new`` when there is none yet) in place of its
+    rows for which ``replaces(row)`` holds, update its fields by ``update``, then store it and
+    render the page (:func:`write`): a record of runs made one command at a time."""
+    path = Path(results) / f"{name}.json"
+    rec = json.loads(path.read_text()) if path.exists() else {**new, "rows": []}
+    rec.update(update or {})
+    rec["rows"] = [r for r in rec["rows"] if not replaces(r)] + list(rows)
+    return write(name, rec, results)
 
 
 def _conditions(rec: dict) -> str:
@@ -220,6 +253,7 @@ def render_case1_scaling(rec: dict) -> str:
     unit = [v for k, v in fits.items() if " per " in k and not k.startswith("wall")]
     reps = ", ".join(f"{r['n']}$^2$: {r['repeats']}" for r in rows)
     steps = sorted({r["steps"] for r in rows})
+    stem = "case1-scaling" + (f"-fixed{rec['fixed_dt']:g}" if rec["fixed_dt"] > 0 else "")
     return _page(
         f"{rec['description']}.",
         f"Command: `{rec['command']}`; machine: {rec['machine']}; medians of runs per size "
@@ -238,7 +272,8 @@ def render_case1_scaling(rec: dict) -> str:
                           + ("." if len(steps) == 1 else
                              f"; the sizes take {', '.join(str(r['steps']) for r in rows)} "
                              f"accepted steps over the same {rec['end_time']:g} s, so the "
-                             "exponent of the whole run's wall is not a cost per unknown."))
+                             "exponent of the whole run's wall is not a cost per unknown."),
+        f"Files: `benchmarks/results/{stem}.{{csv,png}}`, every run in `{stem}-raw.json`.")
 
 
 def render_case4_memory(rec: dict) -> str:
@@ -513,6 +548,13 @@ def render_page(text: str, recs: dict) -> str:
     return text
 
 
+def sections_without_records(text: str) -> list:
+    """The ``## `` headings of ``text`` whose section holds no ``<!-- results:NAME -->``
+    marker (a table not rendered from a record)."""
+    parts = re.split(r"(?m)^(?=## )", text)[1:]
+    return [part.splitlines()[0] for part in parts if "<!-- results:" not in part]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks report",
                                 description=__doc__.splitlines()[0])
@@ -525,10 +567,12 @@ def main(argv=None) -> int:
     text = page.read_text()
     new = render_page(text, records(Path(args.results)))
     if args.check:
+        bare = sections_without_records(new)
+        if bare:
+            print(f"{page}: sections without a record: {', '.join(bare)}", file=sys.stderr)
         if new != text:
             print(f"{page}: out of date; run python -m benchmarks report", file=sys.stderr)
-            return 1
-        return 0
+        return 1 if bare or new != text else 0
     if new != text:
         page.write_text(new)
     return 0

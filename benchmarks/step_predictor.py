@@ -88,13 +88,9 @@ def main(argv=None) -> int:
         rows.append({"label": label, "command": command,
                      **run(args.case, size, args.steps, predictor)})
         print(json.dumps(rows[-1]), flush=True)
-    path = report.RESULTS / f"{NAME}.json"
-    rec = json.loads(path.read_text()) if path.exists() else {
+    report.write_rows(NAME, rows, lambda r: r["command"] == command, {
         "kind": "step-predictor", "command": "python -m benchmarks.step_predictor CASE "
-        "[--size S] [--steps N]", "description": DESCRIPTION, "rows": []}
-    rec.update(report.context())
-    rec["rows"] = [r for r in rec["rows"] if r["command"] != command] + rows
-    report.write(NAME, rec)
+        "[--size S] [--steps N]", "description": DESCRIPTION}, report.context())
     return 0
 
 

@@ -47,20 +47,17 @@ def d_at(history, t: float):
 
 def record(label: str, out: dict, argv: list[str]) -> None:
     """Put the run ``out`` as the row ``label`` of the record NAME and render the page."""
-    path = report.RESULTS / f"{NAME}.json"
-    rec = json.loads(path.read_text()) if path.exists() else {
-        "kind": "time-resolution", "command": "python -m benchmarks.time_convergence adaptive "
-        "N END [--substep H] [--d-target X] --record LABEL",
-        "description": "Max d of Case I, one run each", "rows": []}
-    rec.update(report.context())
     row = {"label": label, "command": " ".join(["python -m benchmarks.time_convergence",
                                                  *argv]),
            "n": out["n"], "substep": out["substep"], "d_target": out["d_target"],
            "steps": out["steps"], "substeps": out["substeps"], "wall": out["wall"],
            "d_at": {f"{t:g}": d_at(out["history"], t) for t in INSTANTS},
            "history": out["history"]}
-    rec["rows"] = [r for r in rec["rows"] if r["label"] != label] + [row]
-    report.write(NAME, rec)
+    report.write_rows(NAME, [row], lambda r: r["label"] == label, {
+        "kind": "time-resolution", "command": "python -m benchmarks.time_convergence adaptive "
+        "N END [--substep H] [--d-target X] --record LABEL",
+        "description": "Max d of Case I, one run each; max d between steps interpolated "
+                       "linearly in the run's history"}, report.context())
 
 
 def _scene(args):

@@ -59,17 +59,14 @@ def main(argv=None) -> int:
     p.add_argument("--code", default="", help="the commit it ran (default: HEAD)")
     p.add_argument("--conditions", default="", help="the machine's state during the run")
     args = p.parse_args(argv)
-    path = report.RESULTS / f"{NAME}.json"
-    rec = json.loads(path.read_text()) if path.exists() else {
-        "kind": "whole-runs", "command": "python -m benchmarks.whole_runs LABEL "
-        "RUN/summary.json TIME.log --command CMD", "description": DESCRIPTION,
-        "machine": report.machine(), "rows": []}
     code = args.code or subprocess.run(["git", "rev-parse", "--short", "HEAD"], text=True,
                                        capture_output=True, check=False).stdout.strip()
     new = row(args.label, json.loads(Path(args.summary).read_text()),
               Path(args.time_log).read_text(), args.command, code, args.conditions)
-    rec["rows"] = [r for r in rec["rows"] if r["label"] != args.label] + [new]
-    report.write(NAME, rec)
+    report.write_rows(NAME, [new], lambda r: r["label"] == args.label, {
+        "kind": "whole-runs", "command": "python -m benchmarks.whole_runs LABEL "
+        "RUN/summary.json TIME.log --command CMD", "description": DESCRIPTION,
+        "machine": report.machine()})
     return 0
 
 

@@ -1,5 +1,6 @@
 """The documentation site (mkdocs.yml, docs/, the API reference) builds without a warning."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -24,3 +25,13 @@ def test_results_page_is_rendered_from_the_records():
     out = subprocess.run([sys.executable, "-m", "benchmarks", "report", "--check"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_every_results_section_is_rendered_from_a_record():
+    """Every `## ` section of benchmarks/RESULTS.md holds a `<!-- results:NAME -->` marker:
+    no section is written by hand."""
+    text = (ROOT / "benchmarks" / "RESULTS.md").read_text()
+    sections = re.split(r"(?m)^(?=## )", text)[1:]
+    assert sections
+    bare = [part.splitlines()[0] for part in sections if "<!-- results:" not in part]
+    assert not bare, f"sections of RESULTS.md without a results marker: {bare}"
