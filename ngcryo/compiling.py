@@ -1,11 +1,10 @@
 """Compiling coefficient functions: one rule for the forms and the history's psi_0.
 
 ``"none"``: as built; ``"fast"``: NGSolve's ``Compile()`` (4-5x faster assembly than none);
-``"real"``: ``Compile(realcompile=True)``, C++ through the system compiler (another
-1.2-1.8x on the (T, phi) residual and tangent, 1.0-1.6x on mechanics at 100^2,
-benchmarks/RESULTS.md "compile-modes"; 1.9x on psi_0 at the quadrature points of Case III's
-paper mesh), for 1-3 min of g++ per process. If the
-C++ build fails (no compiler), the function falls back to ``"fast"`` with a warning.
+``"real"``: ``Compile(realcompile=True)``, C++ through the system compiler: faster
+residuals and tangents per evaluation, for about a minute of g++ per process (the ratios
+per block and the build time: benchmarks/RESULTS.md, "compile-modes"). If the C++ build
+fails (no compiler), the function falls back to ``"fast"`` with a warning.
 """
 
 from __future__ import annotations
