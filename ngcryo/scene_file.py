@@ -28,7 +28,8 @@ from .cases import CASE_MATERIAL, DEFAULTS, Case, PiecewiseLinear
 from .parameters import Material, representative_cases, sent_validation, solidification_validation
 from .scene import PHYSICS, Convection, DisplacementBC, Pin, Scene
 
-__all__ = ["PRESETS", "SHAPES", "auto_pins", "load_scene", "scenes_folder", "shipped_scenes"]
+__all__ = ["PRESETS", "RUN_OPTIONS", "SHAPES", "auto_pins", "check_scene", "load_scene",
+           "scenes_folder", "shipped_scenes"]
 
 #: built-in shapes: their builder, dimension, keyword arguments and boundary names
 SHAPES: dict[str, dict[str, Any]] = {
@@ -90,6 +91,7 @@ class _Reader:
     def __init__(self, path: Path):
         self.path = path
         self.base = path.parent
+        self.files: dict[str, Path] = {}  # every file read: as the scene names it -> path
 
     def fail(self, entry: str, value, allowed: str):
         shown = "" if value is _NOTHING else f" = {_show(value)}"
@@ -144,6 +146,7 @@ class _Reader:
             self.fail(entry, value, f"file type not known; allowed: {', '.join(suffixes)}")
         if not p.is_file():
             self.fail(entry, value, f"file not found (looked for {str(p)!r})")
+        self.files[value] = p
         return p
 
     # -- values of time ------------------------------------------------------------------
@@ -286,8 +289,13 @@ def _evaluate(node):
 
 
 # -- the loader ----------------------------------------------------------------------------
+#: run options :func:`load_scene` replaces in a file (besides the material parameters)
+RUN_OPTIONS = ("mesh_size", "dt", "end_time", "substep", "damage_increment")
+
+
 def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | None = None,
-               overrides: dict | None = None) -> Case:
+               overrides: dict | None = None, mesh_size: float | None = None,
+               substep: float | None = None, damage_increment: float | None = None) -> Case:
     """Read the scene file ``path`` (TOML) into a :class:`~ngcryo.cases.Case`.
 
     Args:
@@ -296,6 +304,10 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
             dropped).
         dt: replaces the file's ``timing.dt``.
         overrides: material parameters replacing the file's (``--set``).
+        mesh_size: replaces the file's mesh size: ``geometry.n`` of a square given by its
+            cells per side, else ``geometry.maxh`` (not for a Gmsh mesh, read as meshed).
+        substep, damage_increment: replace ``solver.substep`` / ``solver.damage_increment``
+            (``solver.recipe = "cases"`` only).
 
     Returns:
         A Case whose ``scene`` is validated (``Scene.validate``) and whose ``extra``
@@ -304,6 +316,38 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     Raises:
         ValueError: one line naming the file, the entry, its value and what is allowed.
     """
+    return _assemble(_parse(path, end_time=end_time, dt=dt, overrides=overrides,
+                            mesh_size=mesh_size, substep=substep,
+                            damage_increment=damage_increment))
+
+
+def check_scene(path: str | Path, **options) -> dict:
+    """Check the scene file ``path`` with the :func:`load_scene` keywords ``options``
+    without building its mesh (the checks that need no mesh, as :func:`load_scene` makes
+    them first).
+
+    Returns:
+        ``material`` (the resolved :class:`~ngcryo.parameters.Material`), ``size_key``
+        (the geometry entry ``mesh_size`` replaces: ``"n"``, ``"maxh"`` or None when the
+        file has none) and ``files``: name -> SHA-256 of the scene file (under its own
+        name) and of every file it reads (as the scene names them).
+
+    Raises:
+        ValueError: as :func:`load_scene`.
+    """
+    p = _parse(path, **options)
+    return {"material": p["material"], "size_key": p["size_key"], "files": p["files"]}
+
+
+def _digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, substep=None,
+           damage_increment=None) -> dict:
+    """Every check that needs no mesh; the parts :func:`_assemble` builds the case of."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"scene file {str(path)!r} not found")
@@ -314,6 +358,7 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         raise ValueError(f"{path.name}: not valid TOML: {err}") from err
     r = _Reader(path)
     r.keys(data, _TOP, "")
+    size_key = _options(r, data, mesh_size, substep, damage_increment)
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         r.fail("name", name, "must be a non-empty string")
@@ -327,7 +372,47 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     pins = _pins(r, data.get("pins", "auto"), dim)
     initial = _initial(r, data.get("initial", {}), known, outline is not None)
     timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
-    outputs = r.keys(data.get("outputs", {}), _OUTPUTS, "outputs")
+    outputs = _outputs(r, data.get("outputs", {}), dim)
+    solver = _solver(r, data.get("solver", {}))
+    files = {path.name: _digest(path)}
+    files.update({shown: _digest(f) for shown, f in r.files.items()})
+    return {"r": r, "path": path, "name": name, "description": description,
+            "physics": physics, "build_mesh": build_mesh, "dim": dim, "outline": outline,
+            "material": material, "boundary": boundary, "pins": pins, "initial": initial,
+            "timing": timing, "outputs": outputs, "solver": solver, "end_time": end_time,
+            "size_key": size_key, "files": files}
+
+
+def _options(r, data, mesh_size, substep, damage_increment):
+    """Put the run options into the file's tables (checked there as the file's own
+    entries); returns the geometry entry ``mesh_size`` replaces, or None."""
+    g = data.get("geometry")
+    key = None
+    if isinstance(g, dict) and "shape" in g and g["shape"] in SHAPES:
+        key = "n" if g["shape"] == "square" and "n" in g else "maxh"
+    elif isinstance(g, dict) and isinstance(g.get("file"), str):
+        key = None if g["file"].lower().endswith(".msh") else "maxh"
+    if mesh_size is not None:
+        if key is None:
+            r.fail("mesh_size", mesh_size, "the geometry has no mesh size to replace (a "
+                   "Gmsh mesh is read as meshed); allowed: a built-in shape or a CAD file")
+        data["geometry"] = {**g, key: mesh_size}
+    solver = data.get("solver", {})
+    for option, value in (("substep", substep), ("damage_increment", damage_increment)):
+        if value is None:
+            continue
+        if not isinstance(solver, dict) or solver.get("recipe", "cases") != "cases":
+            r.fail(option, value, "replaces solver.substep / solver.damage_increment of "
+                   "solver.recipe = 'cases' only; the file has "
+                   f"recipe = {solver.get('recipe') if isinstance(solver, dict) else solver!r}")
+        solver = {**solver, option: value}
+        data["solver"] = solver
+    return key
+
+
+def _outputs(r, outputs, dim) -> dict:
+    """The line and the probe of ``[outputs]``."""
+    outputs = r.keys(outputs, _OUTPUTS, "outputs")
     line = probe = None
     if "line" in outputs:
         v = outputs["line"]
@@ -336,19 +421,26 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         line = tuple(r.point(p, "outputs.line", dim) for p in v)
     if "probe" in outputs:
         probe = r.point(outputs["probe"], "outputs.probe", dim)
-    solver = _solver(r, data.get("solver", {}))
+    return {"line": line, "probe": probe}
 
-    # -- the mesh, then everything that needs it
+
+def _assemble(p: dict) -> Case:
+    """Build the mesh and everything that needs it: the Case of a parsed file."""
+    r, path = p["r"], p["path"]
+    physics, material, boundary = p["physics"], p["material"], p["boundary"]
+    pins, initial, timing, outline = p["pins"], p["initial"], p["timing"], p["outline"]
+    line, probe = p["outputs"]["line"], p["outputs"]["probe"]
+    dim, end_time, name = p["dim"], p["end_time"], p["name"]
     try:
-        mesh = build_mesh()
+        mesh = p["build_mesh"]()
     except ValueError as err:
         if str(err).startswith(f"{path.name}: "):
             raise
         raise ValueError(f"{path.name}: geometry: {' '.join(str(err).split())}") from err
     if dim is None:
-        for label, p in (("outputs.line", line and line[0]), ("outputs.probe", probe)):
-            if p is not None and len(p) != mesh.dim:
-                r.fail(label, list(p), f"must have {mesh.dim} coordinates ({mesh.dim}D mesh)")
+        for label, pt in (("outputs.line", line and line[0]), ("outputs.probe", probe)):
+            if pt is not None and len(pt) != mesh.dim:
+                r.fail(label, list(pt), f"must have {mesh.dim} coordinates ({mesh.dim}D mesh)")
     for label, regex in boundary["regions"] + initial["regions"]:
         try:
             geometry.check_boundaries(mesh, regex)
@@ -395,7 +487,7 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
                   temperature=boundary["temperature"], convection=boundary["convection"],
                   heat_flux=boundary["heat_flux"], displacement=tuple(boundary["displacement"]),
                   pins=tuple(pins), initial=init, output_times=landing,
-                  name=name, **_recipe(solver, physics, timing["dt"]))
+                  name=name, **_recipe(p["solver"], physics, timing["dt"]))
     try:
         scene.validate()
     except ValueError as err:
@@ -403,7 +495,7 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     if line is None:
         line = _default_line(mesh)
     case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
-                description=description, extra={"scene_file": str(path.resolve())})
+                description=p["description"], extra={"scene_file": str(path.resolve())})
     return case
 
 

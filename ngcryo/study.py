@@ -19,10 +19,19 @@ unconstrained/constrained axis) and every material parameter of
     [metrics]
     damage_threshold = 0.5         # damaged_fraction = area {d > 0.5} / area
 
-and validated before any run: an unknown key, a wrong type, an empty axis, a nonexistent
-case or a material value out of range raises :class:`StudyError` (a ``ValueError``) naming the
-entry, its value and what is allowed. Whatever only the scene can check (e.g. ``dt`` larger
-than ``end_time`` in one grid point) fails that run alone, recorded with the scene's message.
+The base may instead be a scene file (docs/scene-files.md): ``scene = "my_scene.toml"``
+(relative to the study file) or a shipped scene's name (``scene = "cryovial"``). Each run
+then loads it (:func:`ngcryo.scene_file.load_scene`) with its values of
+:data:`SCENE_PARAMETERS` (``mesh_size`` replaces the file's ``geometry.n`` or
+``geometry.maxh``) and of the material parameters; the run hash covers the content of the
+scene file and of every file it reads.
+
+Everything is validated before any run: an unknown key, a wrong type, an empty axis, a
+nonexistent case or scene file, a parameter the scene cannot vary or a material value out
+of range raises :class:`StudyError` (a ``ValueError``) naming the entry, its value and what
+is allowed (for a scene base, before any mesh is built). Whatever only a case's scene can
+check (e.g. ``dt`` larger than ``end_time`` in one grid point) fails that run alone,
+recorded with the scene's message; a scene base's file checks it for every point first.
 
 Results: ``OUT/results.csv``, one row per run: ``hash`` (of the resolved inputs, see
 :func:`run_hash`), ``status`` (ok/failed), ``error``, the inputs, and the metrics
@@ -53,6 +62,7 @@ import json
 import logging
 import math
 import os
+import re
 import socket
 import time
 import tomllib
@@ -145,7 +155,9 @@ RUN_INFO_COLUMNS = ("threads", "host", "ngcryo_version", "finished")
 log = logging.getLogger("ngcryo")
 
 SEARCH_OPTIONS = ("axis", "metric", "below", "bracket", "scale", "rtol", "max_rounds", "points")
-STUDY_KEYS = ("name", "description", "case", "fixed", "axes", "metrics", "search")
+STUDY_KEYS = ("name", "description", "case", "scene", "fixed", "axes", "metrics", "search")
+#: parameters a scene base takes besides the material ones (ngcryo.scene_file.RUN_OPTIONS)
+SCENE_PARAMETERS = ("mesh_size", "dt", "end_time", "substep", "damage_increment")
 
 
 class StudyError(ValueError):
@@ -176,16 +188,38 @@ MATERIAL_PARAMETERS: dict[str, str] = _material_parameters()
 HASH_SCHEMA = 2
 
 
-def resolved_inputs(inputs: dict) -> dict:
+def resolved_inputs(inputs: dict, scene_path: str | Path | None = None) -> dict:
     """What decides a run besides its own inputs: the case's resolved material (the
     Table's values, the case's own settings and the inputs' material parameters) and the
-    cases' time-integration and solver defaults (:data:`ngcryo.cases.DEFAULTS`)."""
+    cases' time-integration and solver defaults (:data:`ngcryo.cases.DEFAULTS`). For a
+    scene base (``inputs["scene"]``, read from ``scene_path``) the material the scene
+    file resolves to with the inputs, and ``scene_files``: the SHA-256 of the scene file
+    and of every file it reads (:func:`ngcryo.scene_file.check_scene`)."""
     material = {k: v for k, v in inputs.items() if k in MATERIAL_PARAMETERS}
+    if "scene" in inputs:
+        record = _check_scene(scene_path or inputs["scene"], inputs)
+        return {"material": dataclasses.asdict(record["material"]),
+                "scene_files": record["files"], "defaults": DEFAULTS.to_dict()}
     return {"material": dataclasses.asdict(REGISTRY[inputs["case"]].material(**material)),
             "defaults": DEFAULTS.to_dict()}
 
 
-def run_hash(inputs: dict, metrics: dict) -> str:
+def _scene_options(inputs: dict) -> dict:
+    """The :func:`ngcryo.scene_file.load_scene` keywords of a scene base's inputs."""
+    out = {k: inputs[k] for k in SCENE_PARAMETERS if k in inputs}
+    material = {k: v for k, v in inputs.items() if k in MATERIAL_PARAMETERS}
+    if material:
+        out["overrides"] = material
+    return out
+
+
+def _check_scene(path, inputs: dict) -> dict:
+    from .scene_file import check_scene
+
+    return check_scene(path, **_scene_options(inputs))
+
+
+def run_hash(inputs: dict, metrics: dict, scene_path: str | Path | None = None) -> str:
     """Stable key of one run: SHA-256 (first 16 hex digits) of the sorted, compact JSON of
     ``{"inputs", "metrics", "resolved", "schema"}``.
 
@@ -196,10 +230,11 @@ def run_hash(inputs: dict, metrics: dict) -> str:
     again), a new ngcryo version that changes none does not. Independent of key order, of
     the process and of the machine; ``16`` and ``16.0`` differ only where the parameter's
     type does not settle it (the study coerces every value to its type first). Not
-    covered: a case's geometry and boundary data, which are code.
+    covered: a case's geometry and boundary data, which are code; a scene base's are its
+    file's content, which is (``scene_path``: where the file is read).
     """
-    payload = {"inputs": inputs, "metrics": metrics, "resolved": resolved_inputs(inputs),
-               "schema": HASH_SCHEMA}
+    payload = {"inputs": inputs, "metrics": metrics,
+               "resolved": resolved_inputs(inputs, scene_path), "schema": HASH_SCHEMA}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -207,16 +242,21 @@ def run_hash(inputs: dict, metrics: dict) -> str:
 # -- one run ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Run:
-    """One point of a study: resolved inputs, metric options and their hash."""
+    """One point of a study: resolved inputs, metric options and their hash
+    (``scene_path``: the scene file of a scene base)."""
 
     inputs: dict
     metrics: dict
     hash: str
+    scene_path: str | None = None
 
     def payload(self, threads: int = 1) -> dict:
         """Plain dict sent to a worker (:func:`execute_run`)."""
-        return {"hash": self.hash, "inputs": dict(self.inputs), "metrics": dict(self.metrics),
-                "threads": int(threads)}
+        out = {"hash": self.hash, "inputs": dict(self.inputs), "metrics": dict(self.metrics),
+               "threads": int(threads)}
+        if self.scene_path is not None:
+            out["scene_path"] = self.scene_path
+        return out
 
     def failed_row(self, error: str, threads: int = 1) -> dict:
         return {**_base_row(self.payload(threads)), "error": _one_line(error)}
@@ -231,10 +271,15 @@ def cooling_ramp(T_warm: float, T_cold: float, rate: float, hold_time: float = 0
     return PiecewiseLinear((0.0, hold_time, hold_time + ramp), (T_warm, T_warm, T_cold))
 
 
-def build_case(inputs: dict):
-    """The :class:`~ngcryo.cases.Case` of resolved study inputs (via ``make_case``)."""
+def build_case(inputs: dict, scene_path: str | Path | None = None):
+    """The :class:`~ngcryo.cases.Case` of resolved study inputs (via ``make_case``, or
+    :func:`ngcryo.scene_file.load_scene` of ``scene_path`` for a scene base)."""
     from .case_runner import make_case
 
+    if "scene" in inputs:
+        from .scene_file import load_scene
+
+        return load_scene(scene_path or inputs["scene"], **_scene_options(inputs))
     name = inputs["case"]
     kw = {k: v for k, v in inputs.items() if k in MATERIAL_PARAMETERS}
     if "period" in inputs:
@@ -277,7 +322,7 @@ def execute_run(payload: dict) -> dict:
         from .simulation import Simulation
 
         ngsolve.SetNumThreads(int(payload.get("threads", 1)))
-        case = build_case(payload["inputs"])
+        case = build_case(payload["inputs"], payload.get("scene_path"))
         sim = Simulation(case.scene)
         metrics = StudyMetrics(payload["metrics"])
         loop = RunLoop(sim, [metrics]).run()
@@ -296,8 +341,8 @@ def execute_run(payload: dict) -> dict:
 def column_types() -> dict:
     """Column -> type of the results table (``mesh_size`` has none: an int for the cases
     counted in cells, a float for the others)."""
-    types = {c: str for c in ("hash", "status", "error", "case", "freeze_measure", "host",
-                              "ngcryo_version", "finished")}
+    types = {c: str for c in ("hash", "status", "error", "case", "scene", "freeze_measure",
+                              "host", "ngcryo_version", "finished")}
     types.update({c: float for c in METRIC_COLUMNS})
     types.update({c: int for c in ("steps", "retries", "newton_iterations", "threads")})
     types.update({c: float for c in METRIC_OPTIONS if c not in types})
@@ -581,7 +626,8 @@ class Study:
     Parameters
     ----------
     case : str
-        Base case (``case1`` ... ``case4``); may be None if ``case`` is an axis.
+        Base case (``case1`` ... ``case4``); may be None if ``case`` is an axis, and is
+        left out with ``scene``.
     fixed : dict
         Parameter -> value for every run.
     axes : dict
@@ -592,6 +638,12 @@ class Study:
         Bracketing search after the grid: ``axis``, ``metric``, ``below``, ``bracket`` = [lo,
         hi], ``scale`` ("log" or "linear"), ``rtol`` (stop when (hi - lo) / hi < rtol;
         default 0.05), ``max_rounds`` (default 6), ``points`` per round (default: the workers).
+    scene : str, optional
+        A scene file as the base instead of a case: a path (relative to the study file,
+        or to the working directory without one) or the name of a shipped scene
+        (:func:`ngcryo.scene_file.shipped_scenes`). Every run loads it
+        (:func:`ngcryo.scene_file.load_scene`) with the run's values of
+        :data:`SCENE_PARAMETERS` and the material parameters.
     """
 
     case: str | None = "case1"
@@ -602,6 +654,7 @@ class Study:
     name: str = "study"
     description: str = ""
     source: str = "study"
+    scene: str | None = None
 
     def __post_init__(self):
         self._validate()
@@ -632,27 +685,39 @@ class Study:
         for key in ("name", "description"):
             if key in data and not isinstance(data[key], str):
                 raise StudyError(f"{source}: {key} = {data[key]!r}: must be a string")
-        case = data.get("case", None if "case" in data.get("axes", {}) else "case1")
+        if "case" in data and "scene" in data:
+            raise StudyError(f"{source}: case = {data['case']!r}, scene = {data['scene']!r}: "
+                             "give one base, a case or a scene file")
+        base_given = "case" in data.get("axes", {}) or "scene" in data
+        case = data.get("case", None if base_given else "case1")
         return cls(case=case, fixed=dict(data.get("fixed", {})), axes=dict(data.get("axes", {})),
                    metrics=dict(data.get("metrics", {})), search=data.get("search"),
                    name=data.get("name", default_name), description=data.get("description", ""),
-                   source=source)
+                   source=source, scene=data.get("scene"))
 
     def _validate(self) -> None:
         src = self.source
         if "case" in self.fixed:
             raise StudyError(f"{src}: fixed.case: give the base case as the top-level key "
                              "'case' (or sweep it as an axis)")
-        if self.case is None and "case" not in self.axes:
+        if self.scene is not None:
+            self._validate_scene()
+        elif self.case is None and "case" not in self.axes:
             raise StudyError(f"{src}: case is missing; allowed: {what_list(ALL_CASES)}")
-        if self.case is not None and "case" not in self.axes:
+        elif self.case is not None and "case" not in self.axes:
             self.case = _coerce(f"{src}: case", "case", self.case, None)
         elif self.case is not None and "case" in self.axes:
             raise StudyError(f"{src}: case is given both as the top-level key and as an axis; "
                              "keep one")
-        allowed = list(RUN_PARAMETERS) + list(MATERIAL_PARAMETERS)
+        runs = SCENE_PARAMETERS if self.scene is not None else RUN_PARAMETERS
+        allowed = list(runs) + list(MATERIAL_PARAMETERS)
         for table in ("fixed", "axes"):
             for key in getattr(self, table):
+                if key in RUN_PARAMETERS and key not in allowed:
+                    raise StudyError(f"{src}: {table}.{key}: not for a scene base ("
+                                     f"{self.scene}), which sets it in its file; allowed: "
+                                     f"{what_list(SCENE_PARAMETERS)} and the material "
+                                     "parameters")
                 if key not in allowed:
                     raise _unknown(f"{src}: {table}.{key}", key, allowed, "parameter")
         both = set(self.fixed) & set(self.axes)
@@ -682,6 +747,54 @@ class Study:
         if self.search is not None:
             self._validate_search()
         self._runs = [self._make_run(c) for c in self._combinations()]
+
+    def _validate_scene(self) -> None:
+        """The scene base: its file found and checked (no mesh built)."""
+        from .scene_file import check_scene, shipped_scenes
+
+        src, value = self.source, self.scene
+        shipped = shipped_scenes()
+        allowed = ("a scene file (.toml, relative to the study file) or a shipped scene: "
+                   f"{what_list(shipped)}")
+        if not isinstance(value, str) or not value:
+            raise StudyError(f"{src}: scene = {value!r}: must be {allowed}")
+        if "case" in self.axes or self.case not in (None, "case1"):
+            raise StudyError(f"{src}: scene = {value!r} with a case: give one base, a case "
+                             "or a scene file")
+        self.case = None
+        base = Path(src).parent if Path(src).is_file() else Path.cwd()
+        path = Path(value) if Path(value).is_absolute() else base / value
+        if not path.is_file() and value in shipped:
+            path = shipped[value]
+        if not path.is_file():
+            raise StudyError(f"{src}: scene = {value!r}: no such file (looked for "
+                             f"{str(path)!r}); allowed: {allowed}")
+        self._scene_path = str(path.resolve())
+        try:
+            self._scene_base = check_scene(self._scene_path)
+        except ValueError as err:
+            raise StudyError(f"{src}: scene = {value!r}: {err}") from None
+
+    def _coerce(self, where: str, name: str, value, case: str | None):
+        """:func:`_coerce`, with a scene base's mesh size: ``geometry.n`` (an integer) or
+        ``geometry.maxh`` [m] of its file."""
+        if self.scene is None:
+            return _coerce(where, name, value, case)
+        if name == "mesh_size":
+            key = self._scene_base["size_key"]
+            number = (not isinstance(value, bool) and isinstance(value, (int, float))
+                      and math.isfinite(value))
+            if key is None:
+                raise StudyError(f"{where} = {value!r}: {self.scene} reads a Gmsh mesh as "
+                                 "meshed: no mesh size to vary")
+            if key == "n" and not (number and value == int(value) and value >= 1):
+                raise StudyError(f"{where} = {value!r}: must be an integer >= 1 (geometry.n, "
+                                 f"cells per side of the square of {self.scene})")
+            if key == "maxh" and not (number and value > 0):
+                raise StudyError(f"{where} = {value!r}: must be a number > 0 (geometry.maxh "
+                                 f"[m] of {self.scene})")
+            return int(value) if key == "n" else float(value)
+        return _coerce(where, name, value, None)
 
     def _validate_search(self) -> None:
         src, s = self.source, dict(self.search)
@@ -714,10 +827,10 @@ class Study:
         if scale not in ("log", "linear"):
             raise StudyError(f"{src}: search.scale = {scale!r}: allowed: log, linear")
         br = s["bracket"]
-        case = self.case or self.axes["case"][0]
+        case = self.case or self.axes.get("case", [None])[0]
         if not (isinstance(br, list) and len(br) == 2):
             raise StudyError(f"{src}: search.bracket = {br!r}: must be [low, high]")
-        br = [_coerce(f"{src}: search.bracket", axis, v, case) for v in br]
+        br = [self._coerce(f"{src}: search.bracket", axis, v, case) for v in br]
         if not br[0] < br[1] or (scale == "log" and br[0] <= 0):
             raise StudyError(f"{src}: search.bracket = {s['bracket']!r}: needs low < high "
                              "(and low > 0 on a log scale)")
@@ -745,6 +858,8 @@ class Study:
     def _make_run(self, raw: dict, where: str | None = None) -> Run:
         """Resolve one grid point: coerce values, fill the case's defaults, hash."""
         src = self.source
+        if self.scene is not None:
+            return self._make_scene_run(raw)
         case = raw.get("case", self.case)
         inputs: dict[str, Any] = {"case": _coerce(f"{src}: axes.case", "case", case, None)}
         for key, value in raw.items():
@@ -778,6 +893,24 @@ class Study:
         inputs = dict(sorted(inputs.items()))
         return Run(inputs, dict(self._metrics), run_hash(inputs, self._metrics))
 
+    def _make_scene_run(self, raw: dict) -> Run:
+        """One grid point of a scene base: its values coerced, the scene file checked
+        with them (no mesh built), hashed with the file's content."""
+        src = self.source
+        inputs: dict[str, Any] = {"scene": self.scene}
+        for key, value in raw.items():
+            table = "axes" if key in self.axes else "fixed"
+            inputs[key] = self._coerce(f"{src}: {table}.{key}", key, value, None)
+        inputs = dict(sorted(inputs.items()))
+        try:
+            digest = run_hash(inputs, self._metrics, self._scene_path)
+        except ValueError as err:
+            key = next((k for k in raw if re.search(rf"\b{re.escape(k)}\b", str(err))), None)
+            table = "axes" if key in self.axes else "fixed"
+            entry = f"{table}.{key} = {inputs[key]!r}" if key else f"scene = {self.scene!r}"
+            raise StudyError(f"{src}: {entry}: {' '.join(str(err).split())}") from None
+        return Run(inputs, dict(self._metrics), digest, self._scene_path)
+
     # -- queries -------------------------------------------------------------------------
     def runs(self) -> list[Run]:
         """The grid points, resolved and hashed, in axis order."""
@@ -791,14 +924,14 @@ class Study:
         inputs = []
         for r in runs:
             inputs += [k for k in r.inputs if k not in inputs]
-        order = ["case", "mesh_size", "dt", "end_time"]
+        order = ["case", "scene", "mesh_size", "dt", "end_time"]
         inputs = [k for k in order if k in inputs] + sorted(k for k in inputs if k not in order)
         return (["hash", "status", "error"] + inputs + list(METRIC_OPTIONS) +
                 list(METRIC_COLUMNS) + list(RUN_INFO_COLUMNS))
 
     def to_dict(self) -> dict:
         return {"name": self.name, "description": self.description, "case": self.case,
-                "fixed": self.fixed, "axes": self.axes, "metrics": self._metrics,
+                "scene": self.scene, "fixed": self.fixed, "axes": self.axes, "metrics": self._metrics,
                 "search": self.search}
 
     def _search_run(self, value: float) -> Run:
@@ -969,8 +1102,9 @@ class Study:
     def _coerced_axis(self, name: str) -> list:
         if name not in self.axes:
             return []
-        case = self.case or self.axes.get("case", ["case1"])[0]
-        return [_coerce(f"{self.source}: axes.{name}", name, v, case) for v in self.axes[name]]
+        case = self.case or self.axes.get("case", [None if self.scene else "case1"])[0]
+        return [self._coerce(f"{self.source}: axes.{name}", name, v, case)
+                for v in self.axes[name]]
 
     def _plots(self, out: Path, report: StudyReport) -> None:
         try:
