@@ -103,7 +103,7 @@ class RunInterrupted(RuntimeError):
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
               substep=None, damage_increment=None, refine: int = 0,
               history_energy: str | None = None, grading: float | None = None,
-              quarter: bool = False) -> Case:
+              quarter: bool | None = None) -> Case:
     """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
     resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
 
@@ -114,8 +114,9 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
     ``history_energy``: ``Scene.history_energy`` (None keeps
     the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
-    ``quarter``: case1 or case2 on its symmetric quarter (:func:`ngcryo.cases.case1`,
-    :func:`ngcryo.cases.case2`)."""
+    ``quarter``: True runs case1 or case2 on its symmetric quarter, False on the whole
+    square (:func:`ngcryo.cases.case1`, :func:`ngcryo.cases.case2`); None keeps the
+    builder's default."""
     if name not in REGISTRY:
         raise ValueError(f"case {name!r}: allowed {sorted(REGISTRY)}")
     spec = REGISTRY[name]
@@ -131,12 +132,13 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
             raise ValueError(f"grading = {grading!r}: only {' and '.join(graded)} have a "
                              f"graded mesh, not {name}")
         kw["grading"] = grading
-    if quarter:
-        if not spec.accepts("quarter"):
+    if quarter is not None:
+        if quarter and not spec.accepts("quarter"):
             symmetric = [n for n, sp in REGISTRY.items() if sp.accepts("quarter")]
             raise ValueError(f"quarter = {quarter!r}: only {' and '.join(symmetric)} have a "
                              f"symmetric quarter, not {name}")
-        kw["quarter"] = True
+        if spec.accepts("quarter"):
+            kw["quarter"] = bool(quarter)
     if mesh_size is not None:
         kw[spec.size_parameter] = mesh_size
     if dt is not None:

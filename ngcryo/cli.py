@@ -111,10 +111,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--grading", type=float, default=None, metavar="BETA",
                    help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
-    r.add_argument("--quarter", action="store_true",
-                   help="case1/case2: run the lower-left quarter with symmetry conditions on the "
-                        "cuts (the same answer on the same cells at a quarter of the cost; "
-                        "--mesh-size counts the whole square's cells, even)")
+    r.add_argument("--quarter", action=argparse.BooleanOptionalAction, default=None,
+                   help="case1/case2: --quarter runs the lower-left quarter with symmetry "
+                        "conditions on the cuts, --no-quarter the whole square (default: the "
+                        "case's); the quarter gives the same answer on the same cells at a "
+                        "quarter of the cost; --mesh-size counts the whole square's cells "
+                        "(even)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
                         "(default) or pointwise from the displacement (mesh-dependent, "
@@ -149,6 +151,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="material parameter override (repeatable)")
     c.add_argument("--grading", type=float, default=None, metavar="BETA",
                    help=f"{graded}: cells graded towards the edges (as for run)")
+    c.add_argument("--quarter", action=argparse.BooleanOptionalAction, default=None,
+                   help="case1/case2: the symmetric quarter or the whole square (as for run)")
     c.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="psi_0 evaluation (as for run; default pressure)")
     c.add_argument("--out", default=None, help="folder (default: results/CASE-converge)")
@@ -326,7 +330,8 @@ def _converge(args) -> int:
 
     result = converge(args.case, args.levels, args.end_time, args.out, _mesh_size(args),
                       _overrides(args.set), progress=False, resume=args.resume,
-                      history_energy=args.history_energy, grading=_grading(args))
+                      history_energy=args.history_energy, grading=_grading(args),
+                      quarter=args.quarter)
     print(format_table(result))
     return 0
 
@@ -360,8 +365,9 @@ def _refuse_case_options(args) -> None:
     if args.refine:
         raise ValueError(f"--refine: not for a scene file ({args.case}); set geometry.refine "
                          "in the file")
-    if args.quarter:
-        raise ValueError(f"--quarter: not for a scene file ({args.case})")
+    if args.quarter is not None:
+        raise ValueError(f"--{'' if args.quarter else 'no-'}quarter: not for a scene file "
+                         f"({args.case}); set geometry.quarter in the file")
 
 
 def _run(args) -> int:
@@ -388,8 +394,8 @@ def _run(args) -> int:
         options["history_energy"] = args.history_energy
     if args.grading is not None:
         options["grading"] = _grading(args)
-    if args.quarter:
-        options["quarter"] = True
+    if args.quarter is not None:
+        options["quarter"] = args.quarter
     if args.resume is not None:
         options = _resumed_options(args, options)
         out = args.resume
@@ -405,7 +411,7 @@ def _run(args) -> int:
                          options["set"], options.get("substep"),
                          options.get("damage_increment"), options.get("refine", 0),
                          options.get("history_energy"), options.get("grading"),
-                         options.get("quarter", False))
+                         options.get("quarter"))
     wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

@@ -96,7 +96,7 @@ def _profile_errors(levels: list[dict]) -> dict:
 def converge(name: str, levels: int = 3, end_time: float | None = None, out=None,
              mesh_size=None, overrides: dict | None = None, progress: bool | None = False,
              resume: bool = False, history_energy: str | None = None,
-             grading: float | None = None) -> dict:
+             grading: float | None = None, quarter: bool | None = None) -> dict:
     """Run ``name`` at ``refine = 0 .. levels - 1`` and estimate the error of each level.
 
     Writes ``out/level<k>/`` (the run folders) and ``out/convergence.json``; returns the
@@ -111,7 +111,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
     rows = []
     for k in range(levels):
         case = make_case(name, mesh_size, None, end_time, overrides, refine=k,
-                         history_energy=history_energy, grading=grading)
+                         history_energy=history_energy, grading=grading, quarter=quarter)
         folder = out / f"level{k}"
         summary_path = folder / "summary.json"
         if resume and summary_path.exists():
