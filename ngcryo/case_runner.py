@@ -3,9 +3,11 @@
 Outputs in the case folder: line profiles at the paper's instants (``profiles.csv``,
 ``profiles.png``), contour plots at the end (``contours.png``) and at each output instant
 (``evolution/contours_tau<tau>.png``, the paper's appendix panels), a ParaView series of all
-fields at the output instants (``vtk/``), for Case III the probe history
-(``probe.csv``), the integral quantities of every accepted step (``series.csv``,
-``series.png``: :class:`ngcryo.output.SeriesRecorder`), ``summary.json`` (extremes, the
+fields at the output instants (``vtk/``; a scene file's ``vtk_times``), for Case III the
+probe history (``probe.csv``), a scene file's named lines and probes
+(``lines/<name>.csv`` and ``.png``, ``probes/<name>.csv``), the integral quantities of
+every accepted step (``series.csv``, ``series.png``:
+:class:`ngcryo.output.SeriesRecorder`), ``summary.json`` (extremes, the
 series' end values and peaks, cost, ``status``), and the restart state (``checkpoint/``,
 format in :mod:`ngcryo.checkpoint`). The run is one :class:`ngcryo.pipeline.RunLoop` with
 an output object for each of these (``Profiles``, ``Series``, ``VTK``, ``Contours``,
@@ -70,7 +72,7 @@ log = logging.getLogger("ngcryo")
 RUN_FILES = ("profiles.csv", "profiles.png", "contours.png", "probe.csv", "series.csv",
              "series.png", "summary.json")
 #: folders written by :func:`run_case` (removed by ``overwrite``)
-RUN_FOLDERS = ("vtk", "checkpoint", "evolution")
+RUN_FOLDERS = ("vtk", "checkpoint", "evolution", "lines", "probes")
 CHECKPOINT_FOLDER = "checkpoint"
 #: default wall-time interval between checkpoints [s]
 CHECKPOINT_WALL = 300.0
@@ -371,12 +373,13 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         series = pl.Series(out / "series.csv", plot=out / "series.png",
                            title=f"{case.name}: integral quantities", t_ref=case.t_R)
         outputs = [pl.Profiles(case.line[0], case.line[1], case.instants, out, t_ref=case.t_R),
-                   series, pl.VTK(out / "vtk")]
+                   series, pl.VTK(out / "vtk", times=case.extra.get("vtk_times"))]
         if case.scene.mesh.dim == 2:  # contour plots are of planar meshes
             outputs.append(pl.Contours(out, case.name, case.t_R))
         if case.probe is not None:
             outputs.append(pl.Probe(case.probe, out / "probe.csv", header=(
                 f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")))
+        outputs += pl.named_outputs(case, out)  # a scene file's [outputs.lines], .probes
         if log.isEnabledFor(logging.DEBUG):
             outputs.append(pl.StepLog(case.name))
         outputs += [bar, pl.Checkpoints(ck_dir, every=checkpoint_every or RESTART_EVERY,

@@ -38,7 +38,7 @@ import numpy as np
 from .errors import SimulationError
 
 __all__ = ["Callback", "Checkpoints", "Contours", "Output", "Probe", "Profiles", "RunLoop",
-           "Series", "StepLog", "StudyMetrics", "VTK", "matches"]
+           "Series", "StepLog", "StudyMetrics", "VTK", "matches", "named_outputs"]
 
 
 def matches(t: float, instants) -> bool:
@@ -229,16 +229,21 @@ class StepLog(Output):
 
 class Profiles(Output):
     """Line profiles at the output instants (:class:`ngcryo.output.LineProfileRecorder`):
-    ``profiles.csv`` and ``profiles.png`` (legend in tau = t / t_ref) at the end."""
+    ``<stem>.csv`` and ``<stem>.png`` (legend in tau = t / t_ref) at the end; ``key``
+    names its part of a checkpoint (one per line of a run)."""
 
     key = "profiles"
 
-    def __init__(self, p0, p1, times, folder, t_ref: float | None = None):
+    def __init__(self, p0, p1, times, folder, t_ref: float | None = None,
+                 stem: str = "profiles", key: str | None = None):
         from .output import LineProfileRecorder
 
         self.recorder = LineProfileRecorder(p0, p1, times)
         self.folder = Path(folder)
         self.t_ref = t_ref
+        self.stem = stem
+        if key is not None:
+            self.key = key
 
     def start(self, loop):
         self.recorder.record(loop.sim, time=0.0)
@@ -250,8 +255,8 @@ class Profiles(Output):
         self.recorder(loop.sim, info)
 
     def finish(self, loop):
-        self.recorder.write_csv(self.folder / "profiles.csv", t_ref=self.t_ref)
-        self.recorder.plot(self.folder / "profiles.png", t_ref=self.t_ref)
+        self.recorder.write_csv(self.folder / f"{self.stem}.csv", t_ref=self.t_ref)
+        self.recorder.plot(self.folder / f"{self.stem}.png", t_ref=self.t_ref)
 
     def checkpoint_arrays(self):
         return self.recorder.to_arrays()
@@ -293,13 +298,16 @@ class Series(Output):
 
 
 class VTK(Output):
-    """A ParaView series of the fields at t = 0 and every output instant
-    (:class:`ngcryo.output.VTKSeries`)."""
+    """A ParaView series of the fields (:class:`ngcryo.output.VTKSeries`): at t = 0 and
+    every output instant, or, given ``times``, at those instants (put them in
+    ``scene.output_times`` so that the steps land on them) and at the final state of a run
+    that completed or failed."""
 
     key = "vtk"
 
-    def __init__(self, folder):
+    def __init__(self, folder, times=None):
         self.folder = Path(folder)
+        self.times = None if times is None else tuple(float(t) for t in times)
         self.series = None
 
     def setup(self, loop):
@@ -308,16 +316,21 @@ class VTK(Output):
         self.series = VTKSeries(loop.sim, self.folder)
 
     def start(self, loop):
-        self.series.write(0.0)
+        if self.times is None or matches(0.0, self.times):
+            self.series.write(0.0)
 
     def restore(self, loop, arrays, extra):
         self.series.restore(extra or [])
 
     def step(self, loop, info):
-        if loop.at_output:
+        if loop.at_output if self.times is None else matches(info.time, self.times):
             self.series.write(info.time)
 
     def finish(self, loop):
+        written = [t for t, _ in self.series.series]
+        final = loop.complete or loop.failure is not None
+        if self.times is not None and final and not matches(loop.sim.t, written[-1:]):
+            self.series.write(loop.sim.t)
         self.series.close()
 
     def checkpoint_extra(self):
@@ -356,26 +369,44 @@ class Contours(Output):
 
 
 class Probe(Output):
-    """psi_el and phi at a point after every accepted step; ``path`` (CSV) at the end."""
+    """Fields at a point after every accepted step; ``path`` (CSV: ``time`` [s] and a
+    column per field) at the end. ``names``: the fields (:func:`ngcryo.output.scalar_fields`;
+    default psi_el and phi; None: every active one but H); ``key`` names its part of a
+    checkpoint (one per probe of a run)."""
 
     key = "probe"
-    columns = ("time", "psi_el", "phi")
 
-    def __init__(self, point, path, header: str = ""):
+    def __init__(self, point, path, header: str = "", names=("psi_el", "phi"),
+                 key: str | None = None):
         self.point = tuple(point)
         self.path = Path(path)
         self.header = header
+        self.names = None if names is None else tuple(names)
+        if key is not None:
+            self.key = key
+        self.columns = ("time", *(self.names or ()))
         self.values = {k: [] for k in self.columns}
+        self._cfs = self._mp = None
+
+    def setup(self, loop):
+        from .output import DEFAULT_SCALARS, _resolve, scalar_fields
+
+        sim = loop.sim
+        names = self.names or [n for n in _resolve(sim, None, DEFAULT_SCALARS) if n != "H"]
+        self._cfs = scalar_fields(sim, names)
+        self._mp = sim.mesh(*(np.array([c]) for c in self.point))
+        self.columns = ("time", *names)
+        self.values = {k: self.values.get(k, []) for k in self.columns}
 
     def restore(self, loop, arrays, extra):
         self.values = {k: [float(v) for v in arrays.get(k, [])] for k in self.columns}
 
     def step(self, loop, info):
-        sim = loop.sim
-        pt = sim.mesh(*self.point)
+        from .output import _values
+
         self.values["time"].append(info.time)
-        self.values["psi_el"].append(float(sim.quantity("psi_el")(pt)))
-        self.values["phi"].append(float(sim.quantity("phi")(pt)))
+        for name, v in _values(self._cfs, self._mp).items():
+            self.values[name].append(float(v[0]))
 
     def finish(self, loop):
         from .io import write_csv
@@ -384,6 +415,24 @@ class Probe(Output):
 
     def checkpoint_arrays(self):
         return {k: np.asarray(v, dtype=float) for k, v in self.values.items()}
+
+
+def named_outputs(case, folder, names=None) -> list[Output]:
+    """The named lines and probes of ``case`` (``case.extra["lines"]``: name -> (p0, p1),
+    ``case.extra["probes"]``: name -> point; a scene file's ``[outputs.lines]`` and
+    ``[outputs.probes]``): :class:`Profiles` at the case's instants written to
+    ``<folder>/lines/<name>.csv`` and ``.png``, and :class:`Probe` of every active field
+    but H (``names``: these fields) written to ``<folder>/probes/<name>.csv``."""
+    folder = Path(folder)
+    out: list[Output] = []
+    for name, (p0, p1) in case.extra.get("lines", {}).items():
+        out.append(Profiles(p0, p1, case.instants, folder / "lines", t_ref=case.t_R,
+                            stem=name, key=f"line:{name}"))
+    for name, point in case.extra.get("probes", {}).items():
+        out.append(Probe(point, folder / "probes" / f"{name}.csv", names=names,
+                         key=f"probe:{name}",
+                         header=f"{case.name}: probe {name!r} at X = {tuple(point)} m"))
+    return out
 
 
 class Checkpoints(Output):

@@ -63,7 +63,7 @@ _BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
 _INITIAL = ("T", "phi", "d", "seed")
 _SEED = ("boundaries", "thickness", "steepness", "distance", "outline")
 _TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
-_OUTPUTS = ("line", "probe")
+_OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times")
 _SOLVER = ("recipe", "substep", "damage_increment")
 _RECIPES = ("cases", "default")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
@@ -372,7 +372,7 @@ def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, subs
     pins = _pins(r, data.get("pins", "auto"), dim)
     initial = _initial(r, data.get("initial", {}), known, outline is not None)
     timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
-    outputs = _outputs(r, data.get("outputs", {}), dim)
+    outputs = _outputs(r, data.get("outputs", {}), dim, timing, end_time)
     solver = _solver(r, data.get("solver", {}))
     files = {path.name: _digest(path)}
     files.update({shown: _digest(f) for shown, f in r.files.items()})
@@ -410,18 +410,69 @@ def _options(r, data, mesh_size, substep, damage_increment):
     return key
 
 
-def _outputs(r, outputs, dim) -> dict:
-    """The line and the probe of ``[outputs]``."""
+def _outputs(r, outputs, dim, timing, end_time) -> dict:
+    """The lines, probes and VTK instants of ``[outputs]``."""
     outputs = r.keys(outputs, _OUTPUTS, "outputs")
-    line = probe = None
-    if "line" in outputs:
-        v = outputs["line"]
+
+    def line(v, entry):
         if not (isinstance(v, list) and len(v) == 2):
-            r.fail("outputs.line", v, "must be two points [[x0, y0], [x1, y1]]")
-        line = tuple(r.point(p, "outputs.line", dim) for p in v)
-    if "probe" in outputs:
-        probe = r.point(outputs["probe"], "outputs.probe", dim)
-    return {"line": line, "probe": probe}
+            r.fail(entry, v, "must be two points [[x0, y0], [x1, y1]]")
+        return tuple(r.point(p, entry, dim) for p in v)
+
+    def named(key, read):
+        table = outputs.get(key, {})
+        if not isinstance(table, dict):
+            r.fail(f"outputs.{key}", table, f"must be a table [outputs.{key}] of name = "
+                   + ("[[x0, y0], [x1, y1]]" if key == "lines" else "[x, y]"))
+        for name in table:
+            if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+                r.fail(f"outputs.{key}.{name}", table[name], "the name must be letters, "
+                       "digits, _ or - (it names a file)")
+        return {name: read(v, f"outputs.{key}.{name}") for name, v in table.items()}
+
+    out = {"line": line(outputs["line"], "outputs.line") if "line" in outputs else None,
+           "probe": r.point(outputs["probe"], "outputs.probe", dim)
+           if "probe" in outputs else None,
+           "lines": named("lines", line),
+           "probes": named("probes", lambda v, entry: r.point(v, entry, dim)),
+           "vtk_times": None}
+    if "vtk_times" in outputs:
+        v = outputs["vtk_times"]
+        if not (isinstance(v, list) and all(isinstance(c, (int, float)) and not isinstance(
+                c, bool) and math.isfinite(c) and c >= 0 for c in v)):
+            r.fail("outputs.vtk_times", v, "must be a list of numbers >= 0 [s]")
+        times = tuple(sorted(float(c) for c in v))
+        if end_time is None:
+            _check_instants(r, "outputs.vtk_times", times, timing["end_time"])
+        out["vtk_times"] = tuple(t for t in times if t <= timing["end_time"])
+    return out
+
+
+def _points(p) -> list:
+    """(entry, points) of every line (its two ends) and probe (one) of the parsed outputs."""
+    o = p["outputs"]
+    out = [("outputs.line", o["line"])] if o["line"] is not None else []
+    out += [("outputs.probe", (o["probe"],))] if o["probe"] is not None else []
+    out += [(f"outputs.lines.{n}", ends) for n, ends in o["lines"].items()]
+    out += [(f"outputs.probes.{n}", (q,)) for n, q in o["probes"].items()]
+    return out
+
+
+def _check_inside(r, mesh, points) -> None:
+    """Every probe lies in the mesh (``mesh(x, y[, z])`` finds its element), every line
+    passes through it (it may leave it, e.g. across a hole: NaN there)."""
+    for entry, ends in points:
+        a = np.linspace(0.0, 1.0, 401 if len(ends) == 2 else 1)
+        p0, p1 = np.array(ends[0]), np.array(ends[-1])
+        pts = p0[None, :] + a[:, None] * (p1 - p0)[None, :]
+        mp = mesh(*(np.ascontiguousarray(pts[:, k]) for k in range(pts.shape[1])))
+        if not np.any(np.asarray(mp["nr"]) >= 0):
+            box = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
+            box = " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(box.min(axis=0),
+                                                                    box.max(axis=0)))
+            shown = [list(q) for q in ends] if len(ends) == 2 else list(ends[0])
+            r.fail(entry, shown, f"{'lies' if len(ends) == 1 else 'runs'} outside the mesh "
+                   f"(its bounding box is {box} m)")
 
 
 def _assemble(p: dict) -> Case:
@@ -438,9 +489,11 @@ def _assemble(p: dict) -> Case:
             raise
         raise ValueError(f"{path.name}: geometry: {' '.join(str(err).split())}") from err
     if dim is None:
-        for label, pt in (("outputs.line", line and line[0]), ("outputs.probe", probe)):
-            if pt is not None and len(pt) != mesh.dim:
-                r.fail(label, list(pt), f"must have {mesh.dim} coordinates ({mesh.dim}D mesh)")
+        for label, ends in _points(p):
+            if len(ends[0]) != mesh.dim:
+                r.fail(label, list(ends[0]), f"must have {mesh.dim} coordinates ({mesh.dim}D "
+                       "mesh)")
+    _check_inside(r, mesh, _points(p))
     for label, regex in boundary["regions"] + initial["regions"]:
         try:
             geometry.check_boundaries(mesh, regex)
@@ -481,7 +534,8 @@ def _assemble(p: dict) -> Case:
         output_times = tuple(t for t in output_times if t <= timing["end_time"])
     else:
         _check_instants(r, "timing.output_tau", output_times, timing["end_time"])
-    landing = _with_kinks(output_times, boundary, timing["end_time"])
+    vtk_times = p["outputs"]["vtk_times"]
+    landing = _with_kinks(output_times, boundary, timing["end_time"], vtk_times or ())
     scene = Scene(mesh=mesh, material=material, physics=physics,
                   end_time=timing["end_time"], dt=timing["dt"],
                   temperature=boundary["temperature"], convection=boundary["convection"],
@@ -494,23 +548,24 @@ def _assemble(p: dict) -> Case:
         raise ValueError(f"{path.name}: {' '.join(str(err).split())}") from err
     if line is None:
         line = _default_line(mesh)
+    extra = {"scene_file": str(path.resolve()), "lines": p["outputs"]["lines"],
+             "probes": p["outputs"]["probes"], "vtk_times": vtk_times}
     case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
-                description=p["description"], extra={"scene_file": str(path.resolve())})
+                description=p["description"], extra=extra)
     return case
 
 
-def _with_kinks(times, boundary, end) -> tuple:
-    """The output instants and the kinks of every table and ramp inside (0, end): the
-    step control lands on all of them (``Scene.output_times``), outputs are written at
-    the instants only (``Case.instants``)."""
+def _with_kinks(times, boundary, end, vtk_times=()) -> tuple:
+    """The output instants, the VTK instants and the kinks of every table and ramp inside
+    (0, end): the step control lands on all of them (``Scene.output_times``), profiles and
+    contours are written at the output instants only (``Case.instants``)."""
     values = [*boundary["temperature"].values(), *boundary["heat_flux"].values(),
               *(c.T_bath for c in boundary["convection"].values()),
               *(bc.value for bc in boundary["displacement"])]
     out = list(times)
-    for f in values:
-        for t in getattr(f, "kinks", ()):
-            if 0 < t < end and not any(abs(t - s) <= 1e-9 * max(abs(s), t) for s in out):
-                out.append(t)
+    for t in [*vtk_times, *(t for f in values for t in getattr(f, "kinks", ()))]:
+        if 0 < t < end and not any(abs(t - s) <= 1e-9 * max(abs(s), t) for s in out):
+            out.append(t)
     return tuple(sorted(out))
 
 

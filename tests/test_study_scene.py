@@ -77,7 +77,7 @@ def test_study_over_a_scene_file_is_load_scene_with_the_point(tmp_path):
 def test_hash_covers_the_scene_files_content(tmp_path):
     """The same content in another folder is the same run; a changed scene file or a
     changed file it reads (the bath's CSV) is another."""
-    hashes = lambda path: [r.hash for r in Study.from_toml(path).runs()]  # noqa: E731
+    hashes = lambda path: [r.hash for r in Study.from_toml(path).runs()]
     first = hashes(_folder(tmp_path / "a"))
     assert len(set(first)) == 2
     assert hashes(_folder(tmp_path / "b")) == first
@@ -92,8 +92,8 @@ BAD = [
     ('scene = "scenes/nowhere.toml"\n', "scene = 'scenes/nowhere.toml': no such file"),
     ('scene = "scenes/tiny.toml"\ncase = "case1"\n', "give one base"),
     ('scene = "scenes/tiny.toml"\n[fixed]\ncooling_rate = 10.0\n',
-     "fixed.cooling_rate: not for a scene base (scenes/tiny.toml), which sets it in its "
-     "file; allowed: mesh_size, dt, end_time, substep, damage_increment and the material"),
+     ("fixed.cooling_rate: not for a scene base (scenes/tiny.toml), which sets it in its "
+      "file; allowed: mesh_size, dt, end_time, substep, damage_increment and the material")),
     ('scene = "scenes/tiny.toml"\n[axes]\nmesh_size = [4, 2.5]\n',
      "axes.mesh_size = 2.5: must be an integer >= 1 (geometry.n, cells per side"),
     ('scene = "scenes/tiny.toml"\n[axes]\nG_c = [1.0, -1.0]\n',
