@@ -43,6 +43,11 @@ VARIANTS = {
     # the lower-left quarter of the graded n x n mesh with symmetry conditions on its cuts
     # (case1(quarter=True)): the same mesh there, a quarter of the cost
     "pressure, graded, quarter": ("pressure", 1.5, 0.0, 4),
+    # Case II (u_2 = 0 bottom, 0.02 L_R top) on its graded quarter (case2(quarter=True))
+    "case2, graded, quarter": ("pressure", 1.5, 0.0, 4),
+    # Case III on its quarter (case3(quarter=True)); n: maxh = L_R / n, reached by splitting
+    # the cells of the maxh = L_R / 40 mesh (refine), so the levels are nested
+    "case3, quarter": ("pressure", 0.0, 0.0, 4),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
@@ -60,10 +65,17 @@ GRIDS = {
     "beta": [("pressure, graded, beta x 16", n, 34.2) for n in (16, 32, 64)],
     # the finest graded levels, on the symmetric quarter (tests/test_quarter_symmetry.py)
     "fine": [("pressure, graded, quarter", 256, 34.2), ("pressure, graded, quarter", 512, 3.0)],
+    # the reference sequence with Gamma: graded levels on the quarter, to the end
+    "reference": [("pressure, graded, quarter", n, 34.2)
+                  for n in (16, 32, 64, 128, 192, 256, 96)],
+    "reference2": [("case2, graded, quarter", n, 34.2) for n in (16, 32, 64, 96, 128, 192)],
+    "reference3": [("case3, quarter", n, 8.55) for n in (20, 40, 80, 160, 320)],
 }
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
 TIME_GRID = [(32, 3.0, f) for f in (1.0, 0.5, 0.25, 0.125)]
+#: the reference's time error: (variant, cells per side, end time, step-control factor)
+REFERENCE_TIME_GRID = [("pressure, graded, quarter", 128, 34.2, f) for f in (0.5, 0.25)]
 
 
 STRIP = (4e-3, 0.5e-3)  #: strip length and height [m]; the front is 1/400 of the length
@@ -145,7 +157,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     from ngsolve import VERTEX, NodeId, TaskManager
 
     from ngcryo import Simulation
-    from ngcryo.cases import PiecewiseLinear, T_COLD, case1, with_time_resolution
+    from ngcryo.cases import PiecewiseLinear, T_COLD, case1, case2, with_time_resolution
 
     import ngcryo.simulation
     from ngcryo.physics.damage import DamageField
@@ -155,7 +167,15 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     kw = {"grading": grading, **overrides}
     if ramp:
         kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
-    case = case1(n=n, end_time=end, quarter=variant.endswith("quarter"), **kw)
+    if variant.startswith("case3"):
+        from ngcryo.cases import L_R, case3
+
+        level = int(round(np.log2(n / 40))) if n >= 40 else 0
+        case = case3(maxh=L_R / min(n, 40), refine=level, end_time=end,
+                     quarter=variant.endswith("quarter"), **overrides)
+    else:
+        build = case2 if variant.startswith("case2") else case1
+        case = build(n=n, end_time=end, quarter=variant.endswith("quarter"), **kw)
     case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
@@ -166,13 +186,17 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
         sim = Simulation(case.scene)
     finally:
         ngcryo.simulation.DamageField = DamageField
-    series = []
-    t0 = time.perf_counter()
+    from ngcryo.output import SeriesRecorder
+
+    recorder = SeriesRecorder(sim)  # Gamma of every step, as in series.csv
+    series, gamma = [], []
+    t0, c0 = time.perf_counter(), time.process_time()
     with TaskManager():
         for info in sim.steps():
             series.append((float(info.time),
                            float(np.max(sim.store.gf["d"].vec.FV().NumPy()))))
-    wall = time.perf_counter() - t0
+            gamma.append(recorder.values(info.time)["crack_energy"])
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     gf = sim.store.gf["d"]
     dofs = [gf.space.GetDofNrs(NodeId(VERTEX, i))[0] for i in range(sim.mesh.nv)]
     k = int(np.argmax(gf.vec.FV().NumPy()[dofs]))
@@ -181,8 +205,8 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
             "history_order": history_order, "overrides": overrides,
             "cells": int(sim.mesh.ne),
-            "steps": sim.step_count, "wall": wall, "d_max": series[-1][1],
-            "where": where, "series": series}
+            "steps": sim.step_count, "wall": wall, "cpu": cpu, "d_max": series[-1][1],
+            "where": where, "series": series, "crack_energy": gamma}
 
 
 def _store(path: Path, result: dict) -> None:
@@ -205,11 +229,22 @@ def diagnose(grid: str, out: Path) -> None:
                       f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
         if grid == "time":
             return
+    if grid == "reference-time":
+        for variant, n, end, f in REFERENCE_TIME_GRID:
+            path = folder / f"{_key(variant, n, end)}_f{f:g}.json"
+            if not path.exists():
+                result = dict(probe(variant, n, end, f), grid="reference-time")
+                _store(path, result)
+                print(f"{variant} time factor {f:g} n={n} t={end:g}: max d "
+                      f"{result['d_max']:.6f} ({result['steps']} steps, {result['wall']:.0f} s)",
+                      flush=True)
+        return
     runs = (GRIDS["short"] + GRIDS["full"] + GRIDS["l"] + GRIDS["beta"] if grid == "all"
             else GRIDS[grid])
     for variant, n, end in runs:
         path = folder / f"{_key(variant, n, end)}.json"
-        if path.exists():
+        if path.exists() and (not grid.startswith("reference")
+                              or "crack_energy" in json.loads(path.read_text())):
             continue
         result = probe(variant, n, end)
         _store(path, result)
@@ -356,6 +391,64 @@ def report_reference(out: Path) -> str:
     return "\n".join(lines)
 
 
+#: the whole-run reference sequences: variant -> (title, levels Richardson uses)
+SEQUENCES = {
+    "pressure, graded, quarter": ("Case I", (64, 128, 256)),
+    "case2, graded, quarter": ("Case II", (32, 64, 128)),
+    "case3, quarter": ("Case III", (80, 160, 320)),
+}
+
+
+def report_sequence(out: Path, variant: str) -> str:
+    """A whole-run sequence of ``variant`` (the ``reference`` grids): per level its cells,
+    steps, CPU time, max d and Gamma at the end, with each one's error against the
+    Richardson limit of the levels in :data:`SEQUENCES`."""
+    from ngcryo.convergence import richardson
+
+    title, finest = SEQUENCES[variant]
+    runs = {r["n"]: r for r in _stored(out) if r["variant"] == variant
+            and "crack_energy" in r and r.get("time_factor", 1.0) == 1.0}
+    if not runs:
+        return ""
+    end = max(r["end_time"] for r in runs.values())
+    quantities = {"max d": lambda r: r["d_max"], "Gamma": lambda r: r["crack_energy"][-1]}
+    limits = {}
+    for q, get in quantities.items():
+        if all(n in runs for n in finest):
+            rr = richardson([get(runs[n]) for n in finest])
+            limits[q] = rr
+    lines = [f"\n**{title} on its edge-graded quarter (beta = 1.5), to t = {end:g} s: max d and "
+             "Gamma (of the quarter) per level**\n",
+             "| n² | cells | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n in sorted(runs):
+        r = runs[n]
+        cells = []
+        for q, get in quantities.items():
+            v = get(r)
+            rr = limits.get(q)
+            err = (f"{(v - rr['limit']) / rr['limit']:+.1%}" if rr and rr["reliable"] else "")
+            cells += [f"{v:.5g}", err]
+        cpu = f"{r['cpu']:.0f}" if "cpu" in r else ""
+        lines.append(f"| {n}² | {r['cells']} | {r['steps']} | {cpu} | " + " | ".join(cells) + " |")
+    for q, rr in limits.items():
+        if rr["reliable"]:
+            lines.append(f"\n{q}: observed order {rr['order']:.2f} ({finest[0]}–{finest[-1]}²), "
+                         f"Richardson limit {rr['limit']:.5g}; last change "
+                         f"{abs(get_last(runs, finest, quantities[q])):.1%} of it.")
+        else:
+            lines.append(f"\n{q}: not asymptotic over {finest[0]}–{finest[-1]}²; the finest "
+                         "level's error is bounded by the last change.")
+    lines.append("\nCPU: process time of the run (both cores' threads), beside other jobs.")
+    return "\n".join(lines)
+
+
+def get_last(runs: dict, finest, get) -> float:
+    """The last change of a sequence relative to its finest value."""
+    a, b = get(runs[finest[-2]]), get(runs[finest[-1]])
+    return (b - a) / b
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -376,9 +469,12 @@ def main(argv=None) -> int:
                                 description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("diagnose")
-    d.add_argument("--grid", choices=("short", "full", "l", "beta", "fine", "time", "all"),
+    d.add_argument("--grid", choices=("short", "full", "l", "beta", "fine", "reference", "reference2", "reference3", "reference-time", "time", "all"),
                    default="short")
     d.add_argument("--out", default=str(HERE / "results"))
+    d.add_argument("--threads", type=int, default=None,
+                   help="NGSolve threads (default: all cores); with 1, also run as "
+                        "MKL_NUM_THREADS=1 OMP_NUM_THREADS=1 to run two grids side by side")
     r = sub.add_parser("report")
     r.add_argument("--out", default=str(HERE / "results"))
     r.add_argument("--write", default=None, metavar="PAGE",
@@ -389,13 +485,19 @@ def main(argv=None) -> int:
     st.add_argument("--out", default=str(HERE / "results"))
     args = p.parse_args(argv)
     if args.command == "diagnose":
+        if args.threads:
+            import ngsolve
+
+            ngsolve.SetNumThreads(args.threads)
         diagnose(args.grid, Path(args.out))
     elif args.command == "strip":
         print(strip(Path(args.out)))
     else:
         out = Path(args.out)
         parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
-                 "reference": report_reference(out)}
+                 "reference": report_reference(out),
+                 **{f"sequence-{title.split()[-1]}": report_sequence(out, v)
+                    for v, (title, _) in SEQUENCES.items()}}
         if args.write:
             write_tables(Path(args.write), parts)
         else:

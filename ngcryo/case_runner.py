@@ -137,7 +137,7 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     if quarter is not None:
         if quarter and not spec.accepts("quarter"):
             symmetric = [n for n, sp in REGISTRY.items() if sp.accepts("quarter")]
-            raise ValueError(f"quarter = {quarter!r}: only {' and '.join(symmetric)} have a "
+            raise ValueError(f"quarter = {quarter!r}: only {', '.join(symmetric)} have a "
                              f"symmetric quarter, not {name}")
         if spec.accepts("quarter"):
             kw["quarter"] = bool(quarter)

@@ -325,26 +325,38 @@ def freeze_thaw_protocol(T_m: float, period: float):
 
 
 def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
-          period: float = 8.55, refine: int = 0, **overrides) -> Case:
-    """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m."""
+          period: float = 8.55, refine: int = 0, quarter: bool = False, **overrides) -> Case:
+    """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m.
+
+    ``quarter``: the case is symmetric about both axes, so run only the part in the first
+    quadrant, with u_1 = 0 on the cut x = 0 and u_2 = 0 on y = 0 in place of the pins; the
+    probe is the mirrored point (0.375 L_R, 0) and the profile line the wall's part of the
+    x axis. The mesh of the quarter is its own (Netgen), not the full mesh's quarter.
+    """
     overrides = {**CASE_MATERIAL["case3"], **overrides}
     material = representative_cases(**overrides)
     t_R = material.thermal.reference_time(L_R)
     inner_side = L_R / 2
-    mesh = refine_uniformly(square_annulus_mesh(L_R, inner_side=inner_side, maxh=maxh),
-                            refine)
+    mesh = refine_uniformly(square_annulus_mesh(L_R, inner_side=inner_side, maxh=maxh,
+                                                quarter=bool(quarter)), refine)
     box = IfPos(IfPos(x, x, -x) - IfPos(y, y, -y), IfPos(x, x, -x), IfPos(y, y, -y))
     dist = _min(L_R / 2 - box, box - inner_side / 2)
     outer, inner = freeze_thaw_protocol(material.thermal.T_m, period)
     end = end_time if end_time is not None else period
     instants = tuple(k * period / 4 for k in range(5))  # tau_A .. tau_E
-    pins = (Pin((-0.375 * L_R, 0.0), (0, 1)), Pin((0.375 * L_R, 0.0), (1,)))
+    if quarter:
+        pins, line, probe = (), ((inner_side / 2, 0.0), (L_R / 2, 0.0)), (0.375 * L_R, 0.0)
+        displacement = (DisplacementBC("cut_x", 0, 0.0), DisplacementBC("cut_y", 1, 0.0))
+    else:
+        pins = (Pin((-0.375 * L_R, 0.0), (0, 1)), Pin((0.375 * L_R, 0.0), (1,)))
+        line, probe, displacement = ((-L_R / 2, 0.0), (L_R / 2, 0.0)), (-0.375 * L_R, 0.0), ()
     scene = _base_scene(mesh, material, end, dt,
                         temperature={"outer": outer, "inner": inner}, default_dt=0.25,
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
-                        pins=pins, output_times=instants, name="case3")
-    return Case("case3", scene, ((-L_R / 2, 0.0), (L_R / 2, 0.0)), instants, t_R,
-                probe=(-0.375 * L_R, 0.0), description="freeze-thaw of a square annulus",
+                        pins=pins, displacement=displacement, output_times=instants,
+                        name="case3")
+    return Case("case3", scene, line, instants, t_R,
+                probe=probe, description="freeze-thaw of a square annulus",
                 extra={"protocol": {"outer": outer, "inner": inner}})
 
 

@@ -112,8 +112,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
     r.add_argument("--quarter", action=argparse.BooleanOptionalAction, default=None,
-                   help="case1/case2: --quarter runs the lower-left quarter with symmetry "
-                        "conditions on the cuts, --no-quarter the whole square (default: the "
+                   help="case1-case3: --quarter runs one symmetric quarter with symmetry "
+                        "conditions on the cuts, --no-quarter the whole sample (default: the "
                         "case's); the quarter gives the same answer on the same cells at a "
                         "quarter of the cost; --mesh-size counts the whole square's cells "
                         "(even)")
@@ -152,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--grading", type=float, default=None, metavar="BETA",
                    help=f"{graded}: cells graded towards the edges (as for run)")
     c.add_argument("--quarter", action=argparse.BooleanOptionalAction, default=None,
-                   help="case1/case2: the symmetric quarter or the whole square (as for run)")
+                   help="case1-case3: the symmetric quarter or the whole sample (as for run)")
     c.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="psi_0 evaluation (as for run; default pressure)")
     c.add_argument("--out", default=None, help="folder (default: results/CASE-converge)")

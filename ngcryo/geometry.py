@@ -248,7 +248,7 @@ def sent_mesh(h_fine, h_coarse=None, band_half_width=None, width=1e-3, notch_len
 
 
 # --------------------------------------------------------------------------- annulus
-def square_annulus_mesh(side, inner_side=None, maxh=None):
+def square_annulus_mesh(side, inner_side=None, maxh=None, quarter: bool = False):
     """Square annulus of Case III, centred at the origin.
 
     Parameters
@@ -262,12 +262,15 @@ def square_annulus_mesh(side, inner_side=None, maxh=None):
     maxh : float, optional
         Element size; default ``side / 100`` (~17k triangles, as the paper's
         17,694-element Gmsh mesh).
+    quarter : bool
+        Only the part in the first quadrant (x, y >= 0), with the cuts named
+        ``"cut_x"`` (on x = 0) and ``"cut_y"`` (on y = 0).
 
     Returns
     -------
     ngsolve.Mesh
-        Boundaries ``"outer"`` (length 4 side) and ``"inner"`` (4 inner_side);
-        material ``"solid"``.
+        Boundaries ``"outer"`` (length 4 side) and ``"inner"`` (4 inner_side), or a
+        quarter of each and the cuts; material ``"solid"``.
     """
     side = _positive("side", side)
     inner_side = side / 2 if inner_side is None else _positive("inner_side", inner_side)
@@ -279,6 +282,11 @@ def square_annulus_mesh(side, inner_side=None, maxh=None):
     inner = occ.WorkPlane().RectangleC(inner_side, inner_side).Face()
     inner.edges.name = "inner"
     face = outer - inner
+    if quarter:  # a box reaching beyond the annulus: only its edges on the axes cut it
+        box = occ.WorkPlane().Rectangle(side, side).Face()
+        box.edges.Min(occ.X).name = "cut_x"
+        box.edges.Min(occ.Y).name = "cut_y"
+        face = face * box
     face.name = MATERIAL
     return _occ_mesh(face, maxh)
 

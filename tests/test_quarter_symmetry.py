@@ -29,7 +29,21 @@ def test_quarter_with_symmetry_conditions_repeats_the_full_square(case):
 
 
 def test_quarter_is_refused_where_it_does_not_hold():
-    with pytest.raises(ValueError, match="only case1 and case2"):
-        make_case("case3", quarter=True)
+    with pytest.raises(ValueError, match="only case1, case2, case3 have"):
+        make_case("case4", quarter=True)
     with pytest.raises(ValueError, match="even n"):
         case1(n=7, quarter=True)
+
+
+def test_case3_quarter_agrees_with_the_full_annulus_within_the_mesh_error():
+    """Case III's quarter is meshed on its own (not the full mesh's quarter), so it repeats
+    the full run only up to the discretization error: at maxh = L_R/20 the two max d lie
+    2.3 % apart, while one split of the cells changes max d by about 13 %
+    (docs/accuracy.md). Wrong symmetry conditions (e.g. the cuts free) would not agree."""
+    from ngcryo.cases import L_R, case3
+
+    sim_q, d_q = _run(case3(maxh=L_R / 20, quarter=True).scene)
+    sim_f, d_f = _run(case3(maxh=L_R / 20).scene)
+    assert set(sim_q.mesh.GetBoundaries()) == {"outer", "inner", "cut_x", "cut_y"}
+    assert d_f[-1][1] > 0.01
+    assert abs(d_q[-1][1] - d_f[-1][1]) < 0.05 * d_f[-1][1]
