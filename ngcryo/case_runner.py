@@ -374,8 +374,8 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
                            title=f"{case.name}: integral quantities", t_ref=case.t_R)
         outputs = [pl.Profiles(case.line[0], case.line[1], case.instants, out, t_ref=case.t_R),
                    series, pl.VTK(out / "vtk", times=case.extra.get("vtk_times"))]
-        if case.scene.mesh.dim == 2:  # contour plots are of planar meshes
-            outputs.append(pl.Contours(out, case.name, case.t_R))
+        outputs.append(pl.Contours(out, case.name, case.t_R,  # 3D: of slice planes
+                                   slices=case.extra.get("slices")))
         if case.probe is not None:
             outputs.append(pl.Probe(case.probe, out / "probe.csv", header=(
                 f"{case.name}: psi_el [J/m^3] and phi at X = {case.probe} m")))

@@ -64,9 +64,9 @@ from .io.vtk import STAGING, VTUSeriesWriter, as_point_data
 
 __all__ = ["DEFAULT_SCALARS", "LABELS", "PAPER_CONTOUR_FIELDS", "PAPER_PROFILE_FIELDS",
            "SCALAR_NAMES", "SERIES_COLUMNS", "STAGING", "UNITS", "LineProfileRecorder",
-           "SeriesRecorder", "VTKSeries", "contour_plot",
-           "line_profile", "project_history", "scalar_fields", "summary", "vertex_values",
-           "write_summary"]
+           "SeriesRecorder", "VTKSeries", "contour_plot", "default_slices",
+           "line_profile", "project_history", "scalar_fields", "slice_values", "summary",
+           "vertex_values", "write_summary"]
 
 #: scalar output names, in plotting order, and the field each needs
 SCALAR_NAMES = {"T": "thermal", "phi": "freezing", "d": "damage", "P11": "mechanics",
@@ -562,9 +562,109 @@ def vertex_values(sim, names=None) -> dict:
     return out
 
 
+def default_slices(mesh) -> tuple:
+    """The three mid-planes of a 3D mesh's bounding box: ``(("x", at), ("y", at), ("z",
+    at))``, ``at`` [m] the middle of the box in that direction (0 within 1e-6 of the
+    box's extent)."""
+    lo, hi = _bounds(mesh)
+    mid = (lo + hi) / 2
+    mid[np.abs(mid) <= 1e-6 * (hi - lo)] = 0.0  # a box centred at 0 up to its vertices' round-off
+    return tuple((axis, float(mid[k])) for k, axis in enumerate("xyz"))
+
+
+def _bounds(mesh):
+    pts = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def slice_values(sim, normal: str, at: float, n: int = 101, names=None) -> dict:
+    """Fields on a regular grid of the plane X_normal = ``at`` through a 3D mesh.
+
+    The grid spans the mesh's bounding box in the two other directions, ``n`` points
+    along the longer side and proportionally many along the shorter; every point is
+    located in the mesh at once (``mesh(x, y, z)``) and the fields evaluated there, NaN
+    at the points outside the body.
+
+    Returns
+    -------
+    dict
+        ``"axes"`` (the in-plane directions, e.g. ``("x", "y")`` for ``normal = "z"``),
+        ``"u"``, ``"v"`` their grid coordinates [m] (1D), ``"inside"`` (nv, nu) bool, and
+        name -> (nv, nu) array of each field (``names``: :func:`scalar_fields`; default the
+        paper's contour fields among the active ones).
+    """
+    mesh = sim.mesh
+    if mesh.dim != 3:
+        raise ValueError(f"slice_values: needs a 3D mesh, got dim = {mesh.dim}")
+    if normal not in ("x", "y", "z"):
+        raise ValueError(f"slice_values: normal = {normal!r}: allowed x, y, z")
+    k = "xyz".index(normal)
+    i, j = (a for a in range(3) if a != k)
+    lo, hi = _bounds(mesh)
+    span = hi - lo
+    longest = max(span[i], span[j])
+    u = np.linspace(lo[i], hi[i], max(2, round(n * span[i] / longest)))
+    v = np.linspace(lo[j], hi[j], max(2, round(n * span[j] / longest)))
+    U, V = np.meshgrid(u, v)
+    coords = [None, None, None]
+    coords[i], coords[j] = U.ravel(), V.ravel()
+    coords[k] = np.full(U.size, float(at))
+    mp, inside = _locate(mesh, coords)
+    cfs = scalar_fields(sim, _resolve(sim, names, default=PAPER_CONTOUR_FIELDS))
+    out = {"axes": ("xyz"[i], "xyz"[j]), "u": u, "v": v, "inside": inside.reshape(U.shape)}
+    out.update({name: values.reshape(U.shape)
+                for name, values in _evaluate(cfs, mp, inside).items()})
+    return out
+
+
+def _colour_range(values) -> tuple[float, float]:
+    """(lo, hi) of the finite values; a constant field gets a readable colour bar."""
+    finite = values[np.isfinite(values)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1e-300):
+        pad = max(abs(lo), 1.0) * 1e-6
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def _slice_plot(sim, path, names, title, length_ref, slices, n: int = 101) -> Path:
+    """One ``contourf`` panel per slice plane (rows) and field (columns) of a 3D mesh."""
+    names = _resolve(sim, names, default=PAPER_CONTOUR_FIELDS)
+    if not names:
+        raise ValueError("contour_plot: no field to plot")
+    slices = default_slices(sim.mesh) if slices is None else tuple(slices)
+    fig, axes = _figure(len(slices) * len(names), ncols=len(names), size=(4.4, 3.8))
+    scale = length_ref or 1.0
+    unit = "/L_R$" if length_ref else "$ [m]"
+    for row, (normal, at) in enumerate(slices):
+        data = slice_values(sim, normal, at, n, names)
+        a, b = ("xyz".index(c) + 1 for c in data["axes"])
+        for col, name in enumerate(names):
+            ax = axes[row * len(names) + col]
+            values = data[name]
+            lo, hi = _colour_range(values)
+            if np.isfinite(values).any():
+                art = ax.contourf(data["u"] / scale, data["v"] / scale,
+                                  np.ma.masked_invalid(values),
+                                  levels=np.linspace(lo, hi, 21), cmap="viridis")
+                fig.colorbar(art, ax=ax).set_label(_label(name))
+            else:
+                ax.text(0.5, 0.5, "the plane misses the body", ha="center",
+                        transform=ax.transAxes)
+            k = "xyz".index(normal) + 1
+            ax.set_title(f"{LABELS.get(name, name)} at $X_{k}$ = {at:.4g} m")
+            ax.set_aspect("equal")
+            ax.locator_params(axis="x", nbins=4)
+            ax.set_xlabel(f"$X_{a}{unit}")
+            ax.set_ylabel(f"$X_{b}{unit}")
+    fig.suptitle(title if title is not None else f"t = {sim.t:.6g} s")
+    return save_figure(fig, path)
+
+
 def contour_plot(sim, path, names=None, title=None, length_ref: float | None = None,
-                 ncols: int = 3) -> Path:
-    """PNG with one ``tripcolor`` panel per field over the reference configuration (2D).
+                 ncols: int = 3, slices=None) -> Path:
+    """PNG with one ``tripcolor`` panel per field over the reference configuration (2D),
+    or, for a 3D mesh, one ``contourf`` panel per slice plane and field.
 
     Parameters
     ----------
@@ -577,16 +677,23 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
     length_ref : float, optional
         Axes in X / length_ref instead of metres.
     ncols : int
-        Panels per row.
+        Panels per row (2D).
+    slices : sequence of (normal, at), optional
+        3D: the planes X_normal = at [m] (``normal`` x, y or z), one row of panels each;
+        default the three mid-planes of the bounding box (:func:`default_slices`).
 
     Notes
     -----
     Quadrilaterals are split into two triangles; values are the vertex averages of
     :func:`vertex_values` with Gouraud shading, so element-wise discontinuous stresses are
-    smoothed over one element (fine for plots, not for reading off peaks).
+    smoothed over one element (fine for plots, not for reading off peaks). In 3D the
+    fields are evaluated on a regular grid of each plane (:func:`slice_values`), blank
+    outside the body.
     """
+    if sim.mesh.dim == 3:
+        return _slice_plot(sim, path, names, title, length_ref, slices)
     if sim.mesh.dim != 2:
-        raise ValueError(f"contour_plot: needs a 2D mesh, got dim = {sim.mesh.dim}")
+        raise ValueError(f"contour_plot: needs a 2D or 3D mesh, got dim = {sim.mesh.dim}")
     names = _resolve(sim, names, default=PAPER_CONTOUR_FIELDS)
     if not names:
         raise ValueError("contour_plot: no field to plot")
@@ -600,11 +707,7 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
     fig, axes = _figure(len(names), ncols=min(ncols, len(names)), size=(4.4, 3.8))
     for ax, name in zip(axes, names):
         values = averaged[name]
-        finite = values[np.isfinite(values)]
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-        if hi - lo <= 1e-12 * max(abs(lo), abs(hi), 1e-300):
-            pad = max(abs(lo), 1.0) * 1e-6  # constant field: a readable colour bar
-            lo, hi = lo - pad, hi + pad
+        lo, hi = _colour_range(values)
         art = ax.tripcolor(tri, values, shading="gouraud", cmap="viridis", vmin=lo, vmax=hi)
         cb = fig.colorbar(art, ax=ax)
         cb.set_label(_label(name))

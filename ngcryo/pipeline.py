@@ -340,11 +340,13 @@ class VTK(Output):
 class Contours(Output):
     """Contour panels (:func:`ngcryo.output.contour_plot`) at t = 0 and every output
     instant (``<folder>/evolution/contours_tau<tau>.png``, tau = t / t_ref) and of the last
-    state (``<folder>/contours.png``)."""
+    state (``<folder>/contours.png``); of a 3D mesh, one row of panels per slice plane
+    (``slices``: (normal, at) pairs; default the bounding box's three mid-planes)."""
 
-    def __init__(self, folder, name: str, t_ref: float):
+    def __init__(self, folder, name: str, t_ref: float, slices=None):
         self.folder = Path(folder)
         self.name, self.t_ref = name, t_ref
+        self.slices = slices
 
     def _panel(self, sim):
         from .output import contour_plot
@@ -352,7 +354,8 @@ class Contours(Output):
         tau = sim.t / self.t_ref
         (self.folder / "evolution").mkdir(exist_ok=True)
         contour_plot(sim, self.folder / "evolution" / f"contours_tau{tau:.4g}.png",
-                     title=f"{self.name}, t = {sim.t:.4g} s (tau = {tau:.4g})")
+                     title=f"{self.name}, t = {sim.t:.4g} s (tau = {tau:.4g})",
+                     slices=self.slices)
 
     def start(self, loop):
         self._panel(loop.sim)
@@ -365,7 +368,7 @@ class Contours(Output):
         from .output import contour_plot
 
         contour_plot(loop.sim, self.folder / "contours.png",
-                     title=f"{self.name}, t = {loop.sim.t:.4g} s")
+                     title=f"{self.name}, t = {loop.sim.t:.4g} s", slices=self.slices)
 
 
 class Probe(Output):

@@ -63,7 +63,7 @@ _BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
 _INITIAL = ("T", "phi", "d", "seed")
 _SEED = ("boundaries", "thickness", "steepness", "distance", "outline")
 _TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
-_OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times")
+_OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times", "slices")
 _SOLVER = ("recipe", "substep", "damage_increment")
 _RECIPES = ("cases", "default")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
@@ -435,7 +435,7 @@ def _outputs(r, outputs, dim, timing, end_time) -> dict:
            if "probe" in outputs else None,
            "lines": named("lines", line),
            "probes": named("probes", lambda v, entry: r.point(v, entry, dim)),
-           "vtk_times": None}
+           "vtk_times": None, "slices": _slices(r, outputs.get("slices"), dim)}
     if "vtk_times" in outputs:
         v = outputs["vtk_times"]
         if not (isinstance(v, list) and all(isinstance(c, (int, float)) and not isinstance(
@@ -446,6 +446,42 @@ def _outputs(r, outputs, dim, timing, end_time) -> dict:
             _check_instants(r, "outputs.vtk_times", times, timing["end_time"])
         out["vtk_times"] = tuple(t for t in times if t <= timing["end_time"])
     return out
+
+
+def _slices(r, v, dim):
+    """The contour planes of a 3D mesh, ((normal, at), ...), or None (the default)."""
+    if v is None:
+        return None
+    allowed = 'a list of planes {normal = "x", "y" or "z", at = X [m]}'
+    if dim == 2:
+        r.fail("outputs.slices", v, "only for a 3D geometry (a 2D mesh's contours cover "
+               "it whole)")
+    if not isinstance(v, list) or not v:
+        r.fail("outputs.slices", v, f"must be {allowed}")
+    out = []
+    for i, plane in enumerate(v):
+        entry = f"outputs.slices[{i}]"
+        r.keys(plane, ("normal", "at"), entry)
+        if plane.get("normal") not in _AXES:
+            r.fail(f"{entry}.normal", plane.get("normal", _NOTHING), "allowed: x, y, z")
+        out.append((plane["normal"], float(r.number(plane, "at", entry, required=True))))
+    return tuple(out)
+
+
+def _check_slices(r, mesh, slices) -> None:
+    """Every plane cuts the mesh's bounding box."""
+    if slices is None:
+        return
+    if mesh.dim != 3:
+        r.fail("outputs.slices", [dict(normal=a, at=b) for a, b in slices], "only for a 3D "
+               "mesh (a 2D mesh's contours cover it whole)")
+    pts = np.array([v.point for v in mesh.vertices])
+    for i, (normal, at) in enumerate(slices):
+        k = _AXES.index(normal)
+        lo, hi = float(pts[:, k].min()), float(pts[:, k].max())
+        if not lo <= at <= hi:
+            r.fail(f"outputs.slices[{i}].at", at, f"outside the mesh: its {normal} lies in "
+                   f"[{lo:g}, {hi:g}] m")
 
 
 def _points(p) -> list:
@@ -494,6 +530,7 @@ def _assemble(p: dict) -> Case:
                 r.fail(label, list(ends[0]), f"must have {mesh.dim} coordinates ({mesh.dim}D "
                        "mesh)")
     _check_inside(r, mesh, _points(p))
+    _check_slices(r, mesh, p["outputs"]["slices"])
     for label, regex in boundary["regions"] + initial["regions"]:
         try:
             geometry.check_boundaries(mesh, regex)
@@ -549,7 +586,8 @@ def _assemble(p: dict) -> Case:
     if line is None:
         line = _default_line(mesh)
     extra = {"scene_file": str(path.resolve()), "lines": p["outputs"]["lines"],
-             "probes": p["outputs"]["probes"], "vtk_times": vtk_times}
+             "probes": p["outputs"]["probes"], "vtk_times": vtk_times,
+             "slices": p["outputs"]["slices"]}
     case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
                 description=p["description"], extra=extra)
     return case
