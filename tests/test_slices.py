@@ -100,8 +100,8 @@ BAD = [
      "s.toml: outputs.slices[0].at: missing"),
     (BOX.format(outputs='[outputs]\nslices = {normal = "z", at = 0.0}'),
      "s.toml: outputs.slices = {'normal': 'z', 'at': 0.0}: must be a list of planes"),
-    ('[geometry]\nshape = "square"\nside = 0.01\nn = 2\n[timing]\nend_time = 1.0\n'
-     '[outputs]\nslices = [{normal = "z", at = 0.0}]\n',
+    (('[geometry]\nshape = "square"\nside = 0.01\nn = 2\n[timing]\nend_time = 1.0\n'
+      '[outputs]\nslices = [{normal = "z", at = 0.0}]\n'),
      "s.toml: outputs.slices = [{'normal': 'z', 'at': 0.0}]: only for a 3D geometry"),
 ]
 
