@@ -1,8 +1,9 @@
-"""What MKL's pardiso gains on the main job, ``ngcryo run case1`` at its defaults.
+"""What MKL's pardiso gains on Case I, on the uniform 32 x 32 square.
 
     python -m benchmarks.mkl_gain [--repeats 3] [--end-time S] [--out benchmarks/results]
 
-Runs ``run_case(make_case("case1"))`` (all outputs written, into a temporary folder)
+Runs ``run_case(make_case("case1", 32, grading=0, quarter=False))`` (all outputs
+written, into a temporary folder)
 alternately with the blocks' default direct solvers (pardiso / pardiso-symmetric when MKL
 loads) and with the solvers ngcryo falls back to without MKL (umfpack for the (T, phi)
 block, sparsecholesky for the symmetric ones), ``--repeats`` times each, in one process, so
@@ -38,7 +39,8 @@ def _one_run(pardiso: bool, end_time: float | None) -> dict:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0, c0 = time.perf_counter(), time.process_time()
-            s = run_case(make_case("case1", end_time=end_time), Path(tmp) / "run",
+            case = make_case("case1", 32, end_time=end_time, grading=0.0, quarter=False)
+            s = run_case(case, Path(tmp) / "run",
                          progress=False, handle_signals=False)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
@@ -77,7 +79,9 @@ def main(argv=None) -> int:
     import ngsolve
 
     result = measure(args.repeats, args.end_time)
-    result.update(kind="mkl-gain", command="python -m benchmarks.mkl_gain" + (
+    result.update(kind="mkl-gain", run="Case I on the uniform 32 x 32 square "
+                  "(`make_case(\"case1\", 32, grading=0, quarter=False)`)",
+                  command="python -m benchmarks.mkl_gain" + (
         f" --repeats {args.repeats}" + (f" --end-time {args.end_time:g}"
                                         if args.end_time else "")),
         date=date.today().isoformat(), machine=platform.processor() or platform.machine(),

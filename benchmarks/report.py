@@ -170,7 +170,8 @@ def render_mkl_gain(rec: dict) -> str:
     def series(values, digits=0):
         return ", ".join(f"{v:.{digits}f}" for v in values)
 
-    lines = [f"`ngcryo run case1` at its defaults (all outputs written), run alternately with "
+    run = rec.get("run", "Case I on the uniform 32 x 32 square")
+    lines = [f"{run} (all outputs written), run alternately with "
              f"pardiso and with the solvers ngcryo uses without MKL (umfpack for the (T, phi) "
              f"block, sparsecholesky for the symmetric blocks), {rec['repeats']} times each in "
              "one process; CPU time is `time.process_time()` of the process (all threads).",

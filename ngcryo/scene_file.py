@@ -33,10 +33,11 @@ __all__ = ["PRESETS", "RUN_OPTIONS", "SHAPES", "auto_pins", "check_scene", "load
 
 #: built-in shapes: their builder, dimension, keyword arguments and boundary names
 SHAPES: dict[str, dict[str, Any]] = {
-    "square": {"dim": 2, "keys": ("side", "n", "maxh", "quads", "grading"),
+    "square": {"dim": 2, "keys": ("side", "n", "maxh", "quads", "grading", "quarter"),
                "boundaries": ("left", "right", "top", "bottom")},
-    "square_annulus": {"dim": 2, "keys": ("side", "inner_side", "maxh"),
-                       "boundaries": ("outer", "inner")},
+    "square_annulus": {"dim": 2, "keys": ("side", "inner_side", "maxh", "quarter"),
+                       "boundaries": ("outer", "inner"),
+                       "quarter_boundaries": ("outer", "inner", "cut_x", "cut_y")},
     "kidney": {"dim": 2, "keys": ("side", "maxh", "curve_order"), "boundaries": ("outer",)},
     "kidney_solid": {"dim": 3, "keys": ("side", "maxh", "curve_order"),
                      "boundaries": ("outer",)},
@@ -641,9 +642,9 @@ def _geometry(r, g):
         for key in spec["keys"]:
             if key not in g:
                 continue
-            if key == "quads":
+            if key in ("quads", "quarter"):
                 if not isinstance(g[key], bool):
-                    r.fail("geometry.quads", g[key], "must be true or false")
+                    r.fail(f"geometry.{key}", g[key], "must be true or false")
                 kw[key] = g[key]
             elif key == "size":
                 v = g[key]
@@ -678,7 +679,9 @@ def _geometry(r, g):
             def outline():
                 return _kidney_outline(kw["side"])
 
-        return build, spec["dim"], spec["boundaries"], outline
+        names = spec.get("quarter_boundaries", spec["boundaries"]) if kw.get(
+            "quarter") else spec["boundaries"]
+        return build, spec["dim"], names, outline
     r.keys(g, (*_GEOMETRY_COMMON, *_GEOMETRY_FILE), "geometry")
     f = r.file(g["file"], "geometry.file", (".msh", *_CAD))
     if f.suffix.lower() == ".msh":
