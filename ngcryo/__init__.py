@@ -9,6 +9,11 @@ with its validations. Flat public namespace::
     scene = nc.Scene(mesh=..., material=nc.representative_cases(), physics=[...], ...)
     sim = nc.Simulation(scene)
     sim.run()
+
+    case = nc.freezing_scene(mesh, end_time=60.0, convection={"wall": nc.Convection(
+        h=1000.0, T_bath=nc.PiecewiseLinear((0.0, 60.0), (273.0, 193.0)))},
+        seed={"boundaries": "wall", "thickness": 2e-4})   # a user's own sample
+    nc.run_case(case, "results/my_sample")
 """
 
 from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
@@ -22,7 +27,10 @@ from .physics import Field, register_field, unregister_field
 from .scene import (PAPER_GROUPS, PHYSICS, Convection, DisplacementBC, Pin, Scene,
                     TimeStepOptions)
 from .seed import boundary_distance, seed_layer
+from .cases import Case, PiecewiseLinear
+from .user_scene import freezing_scene
 from .scene_file import load_scene
+from .case_runner import run_case
 from .simulation import Simulation, StepInfo
 from .solvers import NewtonOptions, StaggeredOptions
 from .time_integration import StepController, StepPredictor, Substepper
@@ -39,6 +47,7 @@ __all__ = [
     "PAPER_GROUPS", "PHYSICS", "Convection", "DisplacementBC", "Pin", "Scene", "TimeStepOptions",
     "Simulation", "StepInfo", "NewtonOptions", "StaggeredOptions",
     "boundary_distance", "seed_layer", "load_scene",
+    "Case", "PiecewiseLinear", "freezing_scene", "run_case",
     "Field", "register_field", "unregister_field",
     "StepController", "StepPredictor", "Substepper",
 ]

@@ -17,16 +17,26 @@ import difflib
 import math
 import re
 import tomllib
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import geometry
-from .cases import CASE_MATERIAL, DEFAULTS, Case, PiecewiseLinear
+from .cases import CASE_MATERIAL, Case, PiecewiseLinear
 from .parameters import Material, representative_cases, sent_validation, solidification_validation
-from .scene import PHYSICS, Convection, DisplacementBC, Pin, Scene
+from .scene import PHYSICS, Convection, DisplacementBC, Pin
+from .user_scene import (
+    RECIPES,
+    SEED_KEYS,
+    auto_pins,
+    build_case,
+    check_inside,
+    check_instants,
+    check_slices,
+    output_instants,
+    show_value,
+)
 
 __all__ = ["PRESETS", "RUN_OPTIONS", "SHAPES", "auto_pins", "check_scene", "load_scene",
            "scenes_folder", "shipped_scenes"]
@@ -62,11 +72,10 @@ _GEOMETRY_FILE = ("file", "maxh", "local_maxh", "curve_order")
 _GEOMETRY_COMMON = ("shape", "refine")
 _BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
 _INITIAL = ("T", "phi", "d", "seed")
-_SEED = ("boundaries", "thickness", "steepness", "distance", "outline")
+_SEED = SEED_KEYS
 _TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
 _OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times", "slices")
 _SOLVER = ("recipe", "substep", "damage_increment")
-_RECIPES = ("cases", "default")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
 _AXES = ("x", "y", "z")
 #: functions and names an expression may use (``x``, ``y``, ``z``: the coordinates [m])
@@ -95,7 +104,7 @@ class _Reader:
         self.files: dict[str, Path] = {}  # every file read: as the scene names it -> path
 
     def fail(self, entry: str, value, allowed: str):
-        shown = "" if value is _NOTHING else f" = {_show(value)}"
+        shown = "" if value is _NOTHING else f" = {show_value(value)}"
         raise ValueError(f"{self.path.name}: {entry}{shown}: {allowed}")
 
     def keys(self, table, allowed, entry: str) -> dict:
@@ -228,11 +237,6 @@ class _Reader:
 
 
 _UNITS = {"temperature": "K", "h": "W/(m^2 K)", "heat flux": "W/m^2", "displacement": "m"}
-
-
-def _show(value) -> str:
-    s = repr(value)
-    return s if len(s) <= 80 else s[:77] + "..."
 
 
 # -- expressions -------------------------------------------------------------------------
@@ -444,7 +448,7 @@ def _outputs(r, outputs, dim, timing, end_time) -> dict:
             r.fail("outputs.vtk_times", v, "must be a list of numbers >= 0 [s]")
         times = tuple(sorted(float(c) for c in v))
         if end_time is None:
-            _check_instants(r, "outputs.vtk_times", times, timing["end_time"])
+            check_instants(r.fail, "outputs.vtk_times", times, timing["end_time"])
         out["vtk_times"] = tuple(t for t in times if t <= timing["end_time"])
     return out
 
@@ -469,22 +473,6 @@ def _slices(r, v, dim):
     return tuple(out)
 
 
-def _check_slices(r, mesh, slices) -> None:
-    """Every plane cuts the mesh's bounding box."""
-    if slices is None:
-        return
-    if mesh.dim != 3:
-        r.fail("outputs.slices", [dict(normal=a, at=b) for a, b in slices], "only for a 3D "
-               "mesh (a 2D mesh's contours cover it whole)")
-    pts = np.array([v.point for v in mesh.vertices])
-    for i, (normal, at) in enumerate(slices):
-        k = _AXES.index(normal)
-        lo, hi = float(pts[:, k].min()), float(pts[:, k].max())
-        if not lo <= at <= hi:
-            r.fail(f"outputs.slices[{i}].at", at, f"outside the mesh: its {normal} lies in "
-                   f"[{lo:g}, {hi:g}] m")
-
-
 def _points(p) -> list:
     """(entry, points) of every line (its two ends) and probe (one) of the parsed outputs."""
     o = p["outputs"]
@@ -493,23 +481,6 @@ def _points(p) -> list:
     out += [(f"outputs.lines.{n}", ends) for n, ends in o["lines"].items()]
     out += [(f"outputs.probes.{n}", (q,)) for n, q in o["probes"].items()]
     return out
-
-
-def _check_inside(r, mesh, points) -> None:
-    """Every probe lies in the mesh (``mesh(x, y[, z])`` finds its element), every line
-    passes through it (it may leave it, e.g. across a hole: NaN there)."""
-    for entry, ends in points:
-        a = np.linspace(0.0, 1.0, 401 if len(ends) == 2 else 1)
-        p0, p1 = np.array(ends[0]), np.array(ends[-1])
-        pts = p0[None, :] + a[:, None] * (p1 - p0)[None, :]
-        mp = mesh(*(np.ascontiguousarray(pts[:, k]) for k in range(pts.shape[1])))
-        if not np.any(np.asarray(mp["nr"]) >= 0):
-            box = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
-            box = " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in zip(box.min(axis=0),
-                                                                    box.max(axis=0)))
-            shown = [list(q) for q in ends] if len(ends) == 2 else list(ends[0])
-            r.fail(entry, shown, f"{'lies' if len(ends) == 1 else 'runs'} outside the mesh "
-                   f"(its bounding box is {box} m)")
 
 
 def _assemble(p: dict) -> Case:
@@ -530,8 +501,8 @@ def _assemble(p: dict) -> Case:
             if len(ends[0]) != mesh.dim:
                 r.fail(label, list(ends[0]), f"must have {mesh.dim} coordinates ({mesh.dim}D "
                        "mesh)")
-    _check_inside(r, mesh, _points(p))
-    _check_slices(r, mesh, p["outputs"]["slices"])
+    check_inside(r.fail, mesh, _points(p))
+    check_slices(r.fail, mesh, p["outputs"]["slices"], "outputs.slices")
     for label, regex in boundary["regions"] + initial["regions"]:
         try:
             geometry.check_boundaries(mesh, regex)
@@ -547,65 +518,35 @@ def _assemble(p: dict) -> Case:
         for label, comp in boundary["components"]:
             if comp >= dim:
                 r.fail(label, _AXES[comp], f"the mesh is {dim}D: allowed {', '.join(_AXES[:dim])}")
-    if pins == "auto":
-        pins = auto_pins(mesh) if "mechanics" in physics and not boundary[
-            "displacement"] else []
     init = dict(initial["values"])
     for key, make in initial["expressions"].items():
         init[key] = make()
+    seed = None
     if initial["seed"] is not None:
-        from .seed import SEED_STEEPNESS_THICKNESS, seed_layer, seed_phi
-
         s = initial["seed"]
-        if s["distance"]:
-            steep = s["steepness"] or SEED_STEEPNESS_THICKNESS / s["thickness"]
-            init["phi"] = seed_phi(s["distance"](), s["thickness"], steep)
-        else:
-            init["phi"] = seed_layer(mesh, s["regex"], s["thickness"], s["steepness"],
-                                     outline=outline() if s["outline"] else None)
-    if "T" not in init and "thermal" in physics:
-        init["T"] = material.thermal.T_m
-    t_R = material.thermal.reference_time(timing["reference_length"] or _extent(mesh))
-    output_times = timing["times"] if timing["times"] is not None else tuple(
-        tau * t_R for tau in timing["tau"])
+        seed = {"boundaries": s["regex"], "thickness": s["thickness"],
+                "steepness": s["steepness"],
+                "distance": s["distance"]() if s["distance"] else None,
+                "outline": outline() if s["outline"] else None}
+    output_times, t_R = output_instants(mesh, material, timing["times"], timing["tau"],
+                                        timing["reference_length"], timing["end_time"])
     if end_time is not None:
         output_times = tuple(t for t in output_times if t <= timing["end_time"])
     else:
-        _check_instants(r, "timing.output_tau", output_times, timing["end_time"])
-    vtk_times = p["outputs"]["vtk_times"]
-    landing = _with_kinks(output_times, boundary, timing["end_time"], vtk_times or ())
-    scene = Scene(mesh=mesh, material=material, physics=physics,
-                  end_time=timing["end_time"], dt=timing["dt"],
-                  temperature=boundary["temperature"], convection=boundary["convection"],
-                  heat_flux=boundary["heat_flux"], displacement=tuple(boundary["displacement"]),
-                  pins=tuple(pins), initial=init, output_times=landing,
-                  name=name, **_recipe(p["solver"], physics, timing["dt"]))
-    try:
-        scene.validate()
-    except ValueError as err:
-        raise ValueError(f"{path.name}: {' '.join(str(err).split())}") from err
-    if line is None:
-        line = _default_line(mesh)
-    extra = {"scene_file": str(path.resolve()), "lines": p["outputs"]["lines"],
-             "probes": p["outputs"]["probes"], "vtk_times": vtk_times,
-             "slices": p["outputs"]["slices"]}
-    case = Case(name, scene, line, tuple(output_times), t_R, probe=probe,
-                description=p["description"], extra=extra)
-    return case
-
-
-def _with_kinks(times, boundary, end, vtk_times=()) -> tuple:
-    """The output instants, the VTK instants and the kinks of every table and ramp inside
-    (0, end): the step control lands on all of them (``Scene.output_times``), profiles and
-    contours are written at the output instants only (``Case.instants``)."""
-    values = [*boundary["temperature"].values(), *boundary["heat_flux"].values(),
-              *(c.T_bath for c in boundary["convection"].values()),
-              *(bc.value for bc in boundary["displacement"])]
-    out = list(times)
-    for t in [*vtk_times, *(t for f in values for t in getattr(f, "kinks", ()))]:
-        if 0 < t < end and not any(abs(t - s) <= 1e-9 * max(abs(s), t) for s in out):
-            out.append(t)
-    return tuple(sorted(out))
+        check_instants(r.fail, "timing.output_tau", output_times, timing["end_time"])
+    solver = p["solver"]
+    return build_case(
+        mesh=mesh, material=material, physics=physics, end_time=timing["end_time"],
+        dt=timing["dt"], temperature=boundary["temperature"],
+        convection=boundary["convection"], heat_flux=boundary["heat_flux"],
+        displacement=boundary["displacement"], pins=pins, initial=init, seed=seed,
+        output_times=output_times, t_R=t_R, name=name, description=p["description"],
+        recipe=solver["recipe"], substep=solver["substep"],
+        damage_increment=solver["damage_increment"], line=line, probe=probe,
+        lines=p["outputs"]["lines"], probes=p["outputs"]["probes"],
+        vtk_times=p["outputs"]["vtk_times"], slices=p["outputs"]["slices"],
+        extra={"scene_file": str(path.resolve())},
+        where=lambda message: f"{path.name}: {message}")
 
 
 def _physics(r, value):
@@ -785,7 +726,7 @@ def _material_error(r, values, err):
     key = next((k for k in values if re.search(rf"\b{re.escape(k)}\b", text)), None)
     if key is None:
         raise ValueError(f"{r.path.name}: material: {text}") from err
-    raise ValueError(f"{r.path.name}: material.{key} = {_show(values[key])}: {text}") from err
+    raise ValueError(f"{r.path.name}: material.{key} = {show_value(values[key])}: {text}") from err
 
 
 def _boundaries(r, b, dim, known):
@@ -837,23 +778,6 @@ def _known_boundary(r, entry, regex, known):
         close = difflib.get_close_matches(regex, known, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         r.fail(entry, regex, f"unknown boundary{hint}; the shape has {', '.join(known)}")
-
-
-def auto_pins(mesh) -> list[Pin]:
-    """Pins that remove the rigid motion of a free body and nothing else (a statically
-    determinate support): the vertex nearest to the vertices' centroid fully; the vertex
-    farthest from it in X_1 in X_2 (and X_3); in 3D the vertex farthest from it in X_2 in
-    X_3."""
-    dim = mesh.dim
-    pts = np.array([v.point for v in mesh.vertices])[:, :dim]
-    p0 = pts[np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1))]
-    p1 = pts[np.argmax(np.abs(pts[:, 0] - p0[0]))]
-    pins = [Pin(tuple(map(float, p0)), tuple(range(dim))),
-            Pin(tuple(map(float, p1)), tuple(range(1, dim)))]
-    if dim == 3:
-        p2 = pts[np.argmax(np.abs(pts[:, 1] - p0[1]))]
-        pins.append(Pin(tuple(map(float, p2)), (2,)))
-    return pins
 
 
 def _pins(r, pins, dim):
@@ -958,67 +882,18 @@ def _timing(r, t, end_time, dt):
     if times is None and tau is None:
         times = (0.0, end)
     elif times is not None and end_time is None:
-        _check_instants(r, "timing.output_times", times, end)
+        check_instants(r.fail, "timing.output_times", times, end)
     length = r.number(t, "reference_length", "timing", low=0, low_open=True)
     return {"end_time": end, "dt": step, "times": times, "tau": tau,
             "reference_length": length}
 
 
-def _check_instants(r, entry, times, end):
-    for t in times:
-        if not 0 <= t <= end * (1 + 1e-12):
-            r.fail(entry, list(times), f"must lie in [0, end_time = {end:g}]")
-
-
 def _solver(r, s):
     r.keys(s, _SOLVER, "solver")
     recipe = s.get("recipe", "cases")
-    if recipe not in _RECIPES:
-        r.fail("solver.recipe", recipe, f"allowed: {', '.join(_RECIPES)}")
+    if recipe not in RECIPES:
+        r.fail("solver.recipe", recipe, f"allowed: {', '.join(RECIPES)}")
     return {"recipe": recipe,
             "substep": r.number(s, "substep", "solver", low=0, low_open=True),
             "damage_increment": r.number(s, "damage_increment", "solver", low=0,
                                          low_open=True)}
-
-
-def _recipe(solver, physics, dt) -> dict:
-    """Scene keywords of the solver recipe: the representative cases'
-    (:data:`ngcryo.cases.DEFAULTS`, multirate (T, phi) substeps where mechanics or damage
-    follow) or the Scene defaults."""
-    if solver["recipe"] == "default":
-        return {}
-    d = DEFAULTS
-    if solver["damage_increment"] is not None:
-        d = replace(d, damage_increment=float(solver["damage_increment"]))
-    if solver["substep"] is not None:
-        d = replace(d, substep=float(solver["substep"]))
-    kw = {"groups": d.groups, "newton": d.newton, "staggered": d.staggered}
-    if "mechanics" in physics:
-        kw["newton_by_field"] = {"mechanics": d.mechanics_newton}
-    groups = [[f for f in g if f in physics] for g in d.groups]
-    groups = [g for g in groups if g]
-    multirate = len(groups) >= 2 and not {"mechanics", "damage"} & set(groups[0])
-    if multirate:
-        kw["substep"] = min(d.substep, dt)
-    ts = d.time_step()
-    if not multirate:
-        ts = replace(ts, substep_tolerance={}, sample_history=False)
-    if "damage" not in physics:
-        ts = replace(ts, target_change={}, first_step_fraction=1.0)
-    kw["time_step"] = ts
-    return kw
-
-
-def _extent(mesh) -> float:
-    pts = np.array([v.point for v in mesh.vertices])
-    return float(np.max(pts.max(axis=0) - pts.min(axis=0)))
-
-
-def _default_line(mesh):
-    """Along X_1 through the middle of the bounding box, 0.1 % inside its ends."""
-    pts = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    mid = (lo + hi) / 2
-    a, b = mid.copy(), mid.copy()
-    a[0], b[0] = lo[0] + 1e-3 * (hi[0] - lo[0]), hi[0] - 1e-3 * (hi[0] - lo[0])
-    return tuple(float(c) for c in a), tuple(float(c) for c in b)
