@@ -9,8 +9,8 @@ outputs of ``ngcryo run``). Scene files are read into the same construction
 equivalent call give the same scene.
 
 The model is that of Saeedi, Devireddy & Kothari (2026): the seed layer is eq. (ic_c) of
-§5 (:func:`ngcryo.seed.seed_layer`), convection the Robin condition q . n = h (T - T_bath)
-of the heat equation (§3.1). ``recipe="cases"`` takes the step control and solver options
+§5 (:func:`ngcryo.seed.seed_layer`); convection to a bath, q . n = h (T - T_bath(t)), is a
+Robin condition of the heat equation (docs/modelling-choices.md). ``recipe="cases"`` takes the step control and solver options
 of the representative cases (:data:`ngcryo.cases.DEFAULTS`: multirate (T, phi) substeps,
 damage-driven steps, the cases' Newton and staggered options), so a user's scene runs as
 fast as a case.
@@ -168,8 +168,8 @@ def freezing_scene(mesh, *, end_time: float, material: Material | None = None,
         _fail("output_tau", list(tau), f"must lie in [0, end_time / t_R = "
               f"{end_time / t_R:g}] (t_R = {t_R:g} s)")
     vtk = _instants("vtk_times", vtk_times, end_time)
-    points = _points(line, probe, lines or {}, probes or {}, mesh.dim)
-    check_inside(_fail, mesh, points)
+    outputs = _outputs(line, probe, lines or {}, probes or {}, mesh.dim)
+    check_inside(_fail, mesh, outputs["points"])
     slices = None if slices is None else tuple(_slice(i, s) for i, s in enumerate(slices))
     check_slices(_fail, mesh, slices)
     return build_case(
@@ -178,10 +178,8 @@ def freezing_scene(mesh, *, end_time: float, material: Material | None = None,
         displacement=displacement, pins=pins, initial=initial, seed=seed,
         output_times=times, t_R=t_R, name=name, description=description, recipe=recipe,
         substep=substep, damage_increment=damage_increment,
-        line=None if line is None else points[0][1],
-        probe=None if probe is None else tuple(float(c) for c in probe),
-        lines={n: tuple(map(tuple, v)) for n, v in (lines or {}).items()},
-        probes={n: tuple(map(float, v)) for n, v in (probes or {}).items()},
+        line=outputs["line"], probe=outputs["probe"], lines=outputs["lines"],
+        probes=outputs["probes"],
         vtk_times=None if vtk is None else tuple(sorted(vtk)), slices=slices,
         where=lambda message: f"{_NAME}: {message.removeprefix('Scene.')}")
 
@@ -265,8 +263,9 @@ def output_instants(mesh, material, times, tau, reference_length, end_time):
     return tuple(times), t_R
 
 
-def _points(line, probe, lines, probes, dim) -> list:
-    """(argument, points) of every line (its two ends) and probe, checked as points."""
+def _outputs(line, probe, lines, probes, dim) -> dict:
+    """The checked line, probe, named lines and probes (tuples of float coordinates), and
+    ``points``: (argument, points) of every line (its two ends) and probe."""
     def point(p, label):
         ok = _is_list(p) and len(p) == dim and all(_finite(c) for c in p)
         if not ok:
@@ -278,15 +277,20 @@ def _points(line, probe, lines, probes, dim) -> list:
             _fail(label, v, "must be two points (p0, p1)")
         return tuple(point(p, label) for p in v)
 
-    out = [("line", ends(line, "line"))] if line is not None else []
-    out += [("probe", (point(probe, "probe"),))] if probe is not None else []
-    for label, table, read in (("lines", lines, ends), ("probes", probes,
-                                                          lambda v, lb: (point(v, lb),))):
+    def named(label, table, read):
         for key, v in table.items():
             if not (isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]+", key)):
                 _fail(f"{label}[{key!r}]", v, "the name must be letters, digits, _ or - "
                       "(it names a file)")
-            out.append((f"{label}[{key!r}]", read(v, f"{label}[{key!r}]")))
+        return {key: read(v, f"{label}[{key!r}]") for key, v in table.items()}
+
+    out = {"line": None if line is None else ends(line, "line"),
+           "probe": None if probe is None else point(probe, "probe"),
+           "lines": named("lines", lines, ends), "probes": named("probes", probes, point)}
+    out["points"] = ([("line", out["line"])] if line is not None else []) + (
+        [("probe", (out["probe"],))] if probe is not None else []) + [
+        (f"lines[{k!r}]", v) for k, v in out["lines"].items()] + [
+        (f"probes[{k!r}]", (v,)) for k, v in out["probes"].items()]
     return out
 
 

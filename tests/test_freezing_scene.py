@@ -79,6 +79,9 @@ dt = 0.2
 output_times = [0.0, 0.3, 0.6]
 [outputs]
 probe = [0.0005, 0.0005]
+vtk_times = [0.1]
+[outputs.probes]
+edge = [0.0001, 0.0005]
 """
 BATH = "# bath\ntime_s,T_K\n0,273\n0.25,213\n1,193\n"
 
@@ -96,9 +99,12 @@ def test_factory_is_the_equivalent_scene_file(tmp_path):
         read_gmsh(PLATE), end_time=0.6, dt=0.2, name="plate",
         convection={"left|right|top|bottom": nc.Convection(h=2000.0, T_bath=bath)},
         heat_flux={"hole": -50.0}, output_times=[0.0, 0.3, 0.6], probe=(5e-4, 5e-4),
+        vtk_times=[0.1], probes={"edge": (1e-4, 5e-4)},
         seed={"boundaries": ["left", "right", "top", "bottom"], "thickness": 5e-5})
     _same_scene(from_file.scene, mine.scene)
-    assert mine.scene.output_times == (0.0, 0.25, 0.3, 0.6)  # the bath's kink at 0.25 s
+    assert mine.scene.output_times == (0.0, 0.1, 0.25, 0.3, 0.6)  # the VTK instant, the
+    # bath's kink at 0.25 s
+    assert mine.extra == {k: v for k, v in from_file.extra.items() if k != "scene_file"}
     assert mine.scene.substep == nc.cases.DEFAULTS.substep  # the cases' multirate recipe
     assert len(mine.scene.pins) == 2  # rigid motion removed: 3 pinned components in 2D
     assert (mine.line, mine.instants, mine.t_R, mine.probe) == (
@@ -128,6 +134,8 @@ BAD = [
     ({"seed": {"thickness": 2e-4}, "physics": ["thermal"]}, ["seed = ", "'freezing'"]),
     ({"output_times": [0.0, 2.0]}, ["output_times = [0.0, 2.0]", "end_time = 1"]),
     ({"probe": (0.02, 0.005)}, ["probe = [0.02, 0.005]", "outside the mesh"]),
+    ({"lines": {"a b": ((0.0, 0.0), (0.01, 0.01))}}, ["lines['a b'] = ", "names a file"]),
+    ({"output_tau": [0.0, 1.0]}, ["output_tau = [0.0, 1.0]", "end_time / t_R"]),
     ({"temperature": {"tpo": 193.0}}, ["temperature['tpo'] = 'tpo'", "matches no boundary",
                                        "'top'"]),
     ({"convection": {"top": (1000.0, 193.0)}},
