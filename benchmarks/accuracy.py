@@ -1,6 +1,6 @@
 """Case I damage against mesh size, for the candidate causes of its mesh dependence.
 
-    python -m benchmarks.accuracy diagnose [--grid short|full|l|beta|fine|time|all] [--out benchmarks/results]
+    python -m benchmarks.accuracy diagnose [--grid NAME] [--threads N] [--out benchmarks/results]
     python -m benchmarks.accuracy report [--out benchmarks/results] [--write docs/accuracy.md]
     python -m benchmarks.accuracy strip [--out benchmarks/results]
 
@@ -378,7 +378,7 @@ def report_reference(out: Path) -> str:
             continue
         cells = [f"{by_n[n]:.5f}" if n in by_n else "" for n in levels]
         finest = sorted(by_n)[-3:]
-        rr = richardson([by_n[n] for n in finest])
+        rr = richardson([by_n[n] for n in finest], sizes=[1.0 / n for n in finest])
         if rr["reliable"]:
             order, limit = f"{rr['order']:.2f} ({finest[0]}–{finest[-1]}²)", rr["limit"]
             errors = [f"{(by_n[n] - limit) / limit:+.1%}" if n in by_n else ""
@@ -391,62 +391,90 @@ def report_reference(out: Path) -> str:
     return "\n".join(lines)
 
 
-#: the whole-run reference sequences: variant -> (title, levels Richardson uses)
+#: the order range that counts as asymptotic (ngcryo.convergence.ORDER_RANGE), as text
+ORDER_TEXT = "(0.5, 4)"
+#: the whole-run reference sequences: variant -> (title, mesh)
 SEQUENCES = {
-    "pressure, graded, quarter": ("Case I", (64, 128, 256)),
-    "case2, graded, quarter": ("Case II", (32, 64, 128)),
-    "case3, quarter": ("Case III", (80, 160, 320)),
+    "pressure, graded, quarter": ("Case I", "its edge-graded quarter (beta = 1.5)"),
+    "case2, graded, quarter": ("Case II", "its edge-graded quarter (beta = 1.5)"),
+    "case3, quarter": ("Case III",
+                       "its quarter, maxh = L_R/40 split (maxh L_R/n; n = 20 unsplit)"),
 }
 
 
 def report_sequence(out: Path, variant: str) -> str:
     """A whole-run sequence of ``variant`` (the ``reference`` grids): per level its cells,
     steps, CPU time, max d and Gamma at the end, with each one's error against the
-    Richardson limit of the levels in :data:`SEQUENCES`."""
+    Richardson limit of the finest three levels that have the quantity (cell size 1/n);
+    where those are not asymptotic, against the finest level (a lower bound, marked *).
+    Then Gamma of each level at the instants of :data:`REFERENCE_INSTANTS`."""
     from ngcryo.convergence import richardson
 
-    title, finest = SEQUENCES[variant]
+    title, mesh = SEQUENCES[variant]
     runs = {r["n"]: r for r in _stored(out) if r["variant"] == variant
-            and "crack_energy" in r and r.get("time_factor", 1.0) == 1.0}
+            and r.get("time_factor", 1.0) == 1.0}
     if not runs:
         return ""
     end = max(r["end_time"] for r in runs.values())
-    quantities = {"max d": lambda r: r["d_max"], "Gamma": lambda r: r["crack_energy"][-1]}
-    limits = {}
+    quantities = {"max d": lambda r: r["d_max"],
+                  "Gamma": lambda r: r["crack_energy"][-1] if "crack_energy" in r else None}
+    estimates = {}  # quantity -> (levels used, richardson result)
     for q, get in quantities.items():
-        if all(n in runs for n in finest):
-            rr = richardson([get(runs[n]) for n in finest])
-            limits[q] = rr
-    lines = [f"\n**{title} on its edge-graded quarter (beta = 1.5), to t = {end:g} s: max d and "
-             "Gamma (of the quarter) per level**\n",
-             "| n² | cells | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+        levels = [n for n in sorted(runs) if get(runs[n]) is not None][-3:]
+        if len(levels) == 3:
+            estimates[q] = (levels, richardson([get(runs[n]) for n in levels],
+                                               sizes=[1.0 / n for n in levels]))
+    unit = "n" if variant.startswith("case3") else "n²"
+
+    def label(n):
+        return f"{n}" if unit == "n" else f"{n}²"
+
+    lines = [f"\n**{title} on {mesh}, to t = {end:g} s: max d and Gamma (of the quarter) per "
+             "level**\n",
+             f"| {unit} | cells | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
              "|---|---|---|---|---|---|---|---|"]
     for n in sorted(runs):
         r = runs[n]
         cells = []
         for q, get in quantities.items():
             v = get(r)
-            rr = limits.get(q)
-            err = (f"{(v - rr['limit']) / rr['limit']:+.1%}" if rr and rr["reliable"] else "")
-            cells += [f"{v:.5g}", err]
+            levels, rr = estimates.get(q, (None, None))
+            err = ""
+            if v is not None and rr is not None:
+                ref = rr["limit"] if rr["reliable"] else get(runs[levels[-1]])
+                err = f"{(v - ref) / ref:+.1%}" + ("" if rr["reliable"] else "*")
+            cells += ["" if v is None else f"{v:.5g}", err]
         cpu = f"{r['cpu']:.0f}" if "cpu" in r else ""
-        lines.append(f"| {n}² | {r['cells']} | {r['steps']} | {cpu} | " + " | ".join(cells) + " |")
-    for q, rr in limits.items():
+        lines.append(f"| {label(n)} | {r['cells']} | {r['steps']} | {cpu} | "
+                     + " | ".join(cells) + " |")
+    for q, (levels, rr) in estimates.items():
+        a, b = quantities[q](runs[levels[-2]]), quantities[q](runs[levels[-1]])
+        span = f"{label(levels[0])}–{label(levels[-1])}"
         if rr["reliable"]:
-            lines.append(f"\n{q}: observed order {rr['order']:.2f} ({finest[0]}–{finest[-1]}²), "
-                         f"Richardson limit {rr['limit']:.5g}; last change "
-                         f"{abs(get_last(runs, finest, quantities[q])):.1%} of it.")
+            lines.append(f"\n{q}: observed order {rr['order']:.2f} ({span}), Richardson limit "
+                         f"{rr['limit']:.5g}; the last change is {abs(b - a) / rr['limit']:.1%} "
+                         "of it.")
         else:
-            lines.append(f"\n{q}: not asymptotic over {finest[0]}–{finest[-1]}²; the finest "
-                         "level's error is bounded by the last change.")
-    lines.append("\nCPU: process time of the run (both cores' threads), beside other jobs.")
+            lines.append(f"\n{q}: not asymptotic over {span} (the order lies outside "
+                         f"{ORDER_TEXT}); * errors are against the finest level, whose own "
+                         f"error is bounded by the last change, {abs(b - a) / b:.1%}.")
+    lines.append("\nCPU: process time of the run (one thread, `--threads 1`), beside other jobs.")
+    instants = [t for t in REFERENCE_INSTANTS if t < end] + [end]
+    with_gamma = [n for n in sorted(runs) if "crack_energy" in runs[n]]
+    lines += ["\nGamma of each level at t [s] (linear in time between a run's steps), and its "
+              "change from the level before:\n",
+              f"| {unit} | " + " | ".join(f"{t:g}" for t in instants) + " |",
+              "|---|" + "---|" * len(instants)]
+    prev = None
+    for n in with_gamma:
+        r = runs[n]
+        times = [s[0] for s in r["series"]]
+        g = [float(np.interp(t, times, r["crack_energy"])) for t in instants]
+        cells = [f"{v:.4g}" + (f" ({(v - w) / w:+.1%})" if prev else "")
+                 for v, w in zip(g, prev or g)]
+        lines.append(f"| {label(n)} | " + " | ".join(cells) + " |")
+        prev = g
     return "\n".join(lines)
-
-
-def get_last(runs: dict, finest, get) -> float:
-    """The last change of a sequence relative to its finest value."""
-    a, b = get(runs[finest[-2]]), get(runs[finest[-1]])
-    return (b - a) / b
 
 
 def write_tables(page: Path, parts: dict) -> None:
@@ -469,8 +497,9 @@ def main(argv=None) -> int:
                                 description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("diagnose")
-    d.add_argument("--grid", choices=("short", "full", "l", "beta", "fine", "reference", "reference2", "reference3", "reference-time", "time", "all"),
-                   default="short")
+    d.add_argument("--grid", default="short",
+                   choices=("short", "full", "l", "beta", "fine", "reference", "reference2",
+                            "reference3", "reference-time", "time", "all"))
     d.add_argument("--out", default=str(HERE / "results"))
     d.add_argument("--threads", type=int, default=None,
                    help="NGSolve threads (default: all cores); with 1, also run as "
@@ -496,8 +525,8 @@ def main(argv=None) -> int:
         out = Path(args.out)
         parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
                  "reference": report_reference(out),
-                 **{f"sequence-{title.split()[-1]}": report_sequence(out, v)
-                    for v, (title, _) in SEQUENCES.items()}}
+                 **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
+                    for v, spec in SEQUENCES.items()}}
         if args.write:
             write_tables(Path(args.write), parts)
         else:

@@ -13,7 +13,9 @@ of the last three levels, and the Richardson estimate of the limit q_inf = q_k +
 q_{k-1}) / (2^p - 1), with each level's estimated error |q_j - q_inf|. Where the sequence is
 not (yet) asymptotic -- the differences do not shrink, change sign, or p is outside
 (0.5, 4) -- no order is claimed and the error of the finest level is bounded by the last
-difference instead (``reliable: false``).
+difference instead (``reliable: false``). ``richardson(values, sizes=h)`` does the same
+for levels that are not halvings (e.g. n = 64, 96, 128 cells per side, h = 1/n), with p
+from (h1^p - h2^p) / (h2^p - h3^p) = (q1 - q2) / (q2 - q3).
 """
 
 from __future__ import annotations
@@ -30,15 +32,41 @@ __all__ = ["richardson", "converge", "format_table"]
 ORDER_RANGE = (0.5, 4.0)
 
 
-def richardson(values, ratio: float = 2.0) -> dict:
-    """Observed order and Richardson limit of a sequence refined by ``ratio`` per level.
+def _order(h, prev: float, last: float) -> float | None:
+    """The p with (h1^p - h2^p) / (h2^p - h3^p) = prev / last for sizes h1 > h2 > h3
+    (bisection on ORDER_RANGE; the left side grows with p), None if outside it."""
+    target = prev / last
 
-    ``values``: the quantity from coarse to fine (at least two). Returns ``{"order",
-    "limit", "errors", "reliable"}``; ``errors[j]`` estimates |values[j] - limit|.
+    def f(p):
+        return (h[0] ** p - h[1] ** p) / (h[1] ** p - h[2] ** p) - target
+
+    lo, hi = ORDER_RANGE
+    if f(lo) > 0 or f(hi) < 0:
+        return None
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def richardson(values, ratio: float = 2.0, sizes=None) -> dict:
+    """Observed order and Richardson limit of a sequence refined by ``ratio`` per level,
+    or with the cell sizes ``sizes`` (any decreasing values proportional to h, e.g. 1/n).
+
+    ``values``: the quantity from coarse to fine (at least two); the last three give the
+    order p and the limit of q = q_inf + C h^p. Returns ``{"order", "limit", "errors",
+    "reliable"}``; ``errors[j]`` estimates |values[j] - limit|.
     """
     q = [float(v) for v in values]
     if len(q) < 2:
         raise ValueError(f"richardson: values = {values!r}: need at least two levels")
+    if sizes is not None:
+        h = [float(v) for v in sizes]
+        if len(h) != len(q) or any(not b < a for a, b in zip(h, h[1:])) or h[-1] <= 0:
+            raise ValueError(f"richardson: sizes = {sizes!r}: need one positive, decreasing "
+                             "size per value")
+    else:
+        h = [ratio ** -k for k in range(len(q))]
     last = q[-1] - q[-2]
     order = None
     reliable = False
@@ -46,10 +74,10 @@ def richardson(values, ratio: float = 2.0) -> dict:
     if len(q) >= 3:
         prev = q[-2] - q[-3]
         if prev != 0.0 and last != 0.0 and prev * last > 0 and abs(last) < abs(prev):
-            p = math.log(abs(prev) / abs(last)) / math.log(ratio)
-            if ORDER_RANGE[0] < p < ORDER_RANGE[1]:
+            p = _order(h[-3:], prev, last)
+            if p is not None and ORDER_RANGE[0] < p < ORDER_RANGE[1]:
                 order, reliable = p, True
-                limit = q[-1] + last / (ratio**p - 1.0)
+                limit = q[-1] + last * h[-1] ** p / (h[-2] ** p - h[-1] ** p)
     if not reliable:  # no asymptotic claim: the last difference bounds the finest error
         errors = [abs(v - q[-1]) for v in q[:-1]] + [abs(last)]
     else:
@@ -65,7 +93,7 @@ def _profiles(path: Path) -> dict:
     cols = {n: data[:, i] for i, n in enumerate(names)}
     out = {}
     for t in np.unique(cols["time"]):
-        sel = cols["time"] == t
+        sel = (cols["time"] == t) & np.isfinite(cols["d"])  # NaN: outside the body (a hole)
         out[float(t)] = (cols["s"][sel], cols["d"][sel])
     return out
 
@@ -81,7 +109,7 @@ def _profile_errors(levels: list[dict]) -> dict:
             s, d = lev["profiles"].get(t, (None, None))
             if s is None:
                 break
-            diffs.append(np.interp(s_f, s, d))
+            diffs.append(np.interp(s_f, s, d))  # (a hole between samples: interpolated)
         if len(diffs) != len(levels):
             continue
         successive = [float(np.max(np.abs(b - a))) for a, b in zip(diffs[:-1], diffs[1:])]
@@ -134,6 +162,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
                      "profiles": _profiles(folder / "profiles.csv")})
     result = {"case": name, "end_time": end_time, "mesh_size": mesh_size,
               "history_energy": history_energy or "pressure", "grading": grading,
+              "quarter": quarter,
               "overrides": dict(overrides or {}),
               "levels": [{k: v for k, v in r.items() if k != "profiles"} for r in rows]}
     for q in ("d_max", "crack_energy"):

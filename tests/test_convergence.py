@@ -26,6 +26,18 @@ def test_richardson_recovers_order_and_limit_of_a_manufactured_sequence():
     assert r["errors"][-1] == pytest.approx(0.1 * 2 ** -3, rel=1e-10)
 
 
+def test_richardson_with_cell_sizes_recovers_order_and_limit():
+    """Levels that are not halvings (n = 64, 96, 128 cells per side): q = 0.04 - 3 h^1.8
+    gives order 1.8 and limit 0.04 from the sizes h = 1/n."""
+    h = [1 / 64, 1 / 96, 1 / 128]
+    r = richardson([0.04 - 3.0 * x ** 1.8 for x in h], sizes=h)
+    assert r["reliable"]
+    assert r["order"] == pytest.approx(1.8, abs=1e-9)
+    assert r["limit"] == pytest.approx(0.04, abs=1e-13)
+    with pytest.raises(ValueError, match="sizes"):
+        richardson([1.0, 2.0, 3.0], sizes=[1.0, 2.0, 3.0])
+
+
 @pytest.mark.parametrize("q", [[1.0, 0.5, 0.8], [1.0, 0.9, 0.7], [1.0, 1.0, 1.0]])
 def test_richardson_claims_no_order_for_a_sequence_that_is_not_asymptotic(q):
     """Sign change, growing or zero differences: no order, and the finest level's error is
@@ -61,11 +73,13 @@ def test_refine_refuses_bad_values_by_name(refine):
 
 
 def test_case1_max_d_converges_at_first_order_in_h_and_dt(tmp_path):
-    """Case I to t = 0.5 s at 16^2, 32^2, 64^2 (substep cap and damage increment halved
+    """Case I to t = 0.5 s on the uniform square at 16^2, 32^2, 64^2 (substep cap and
+    damage increment halved
     with h): successive differences of max d shrink by about 2.3 per level -- observed
     order 1.2 (docs/accuracy.md) -- and the estimated limit lies beyond the finest value in
     the direction the sequence moves."""
-    result = converge("case1", levels=3, end_time=0.5, mesh_size=16, out=tmp_path)
+    result = converge("case1", levels=3, end_time=0.5, mesh_size=16, out=tmp_path,
+                      grading=0.0, quarter=False)  # the whole uniform square
     q = [lev["d_max"] for lev in result["levels"]]
     d1, d2 = q[1] - q[0], q[2] - q[1]
     assert d1 > 0 and d2 > 0
