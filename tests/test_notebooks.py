@@ -31,10 +31,11 @@ def _params(paths, marks=None):
 
 
 def test_there_are_notebooks():
-    """The validation, parameter-study and case notebooks exist (a glob that finds nothing
-    must not pass silently)."""
+    """The validation, parameter-study, own-sample and case notebooks exist (a glob that
+    finds nothing must not pass silently)."""
     names = {p.name for p in NOTEBOOKS}
-    assert {"validation.ipynb", "parameter_study.ipynb", *CASE_NOTEBOOKS} <= names
+    assert {"validation.ipynb", "parameter_study.ipynb", "own_sample.ipynb",
+            *CASE_NOTEBOOKS} <= names
 
 
 @pytest.mark.parametrize("path", _params(NOTEBOOKS))
