@@ -33,6 +33,8 @@ Kinds:
   checkpoint per solver configuration;
 * ``case1-cost`` (``python -m benchmarks run case1-cost``): cost per call of each solver
   operation and its projection on a whole run;
+* ``solvers-3d`` (``python -m benchmarks.solvers_3d``): direct against Krylov solvers
+  per block on the tangents of the 3D kidney solid, with the fitted exponents;
 * tables of runs, one row each (:func:`render_runs`, columns in :data:`COLUMNS`):
   ``whole-runs`` (``python -m benchmarks.whole_runs``: whole runs at the paper's
   resolution), ``time-resolution`` (``python -m benchmarks.time_convergence ... --record
@@ -396,6 +398,89 @@ def render_case1_cost(rec: dict) -> str:
     return _page(*parts)
 
 
+def render_solvers_3d(rec: dict) -> str:
+    """Direct and Krylov solvers per block of the 3D kidney solid, against the unknowns."""
+    from .solvers_3d import converged
+    from .solvers_3d import fits as fit
+
+    rows = rec["rows"]
+    states = rec["states"]
+
+    def done(r):
+        return converged(r, rec["tolerance"], rec["maxiter"])
+
+    # (ne, block) -> the direct solver's setup + solve, and its Update() + solve
+    cost, recost = {}, {}
+    for r in rows:
+        if r["kind"] == "direct" and r.get("setup_s") is not None:
+            cost[(r["ne"], r["block"])] = r["setup_s"] + r["solve_s"]
+            if r["update_s"] is not None:
+                recost[(r["ne"], r["block"])] = r["update_s"] + r["solve_s"]
+
+    def ratio(r, ref):
+        key = (r["ne"], r["block"])
+        return (f"{ref[key] / (r['setup_s'] + r['solve_s']):.2g}x"
+                if done(r) and key in ref and r["setup_s"] + r["solve_s"] > 0 else "–")
+
+    table = []
+    for r in rows:
+        table.append([
+            f"{r['ne']:,}", f"{r['block']} ({r['free']:,})", r["config"],
+            *((f"{r['setup_s']:.3g}", _n(r["update_s"], ".3g"), f"{r['solve_s']:.3g}",
+               r["iterations"] if r["kind"] != "direct" else "–", f"{r['residual']:.1e}",
+               f"{r['memory_mb']:.0f}", _n(r["factor_nnz"]), f"{r['assembly_s']:.3g}",
+               ratio(r, cost), ratio(r, recost))
+              if r.get("setup_s") is not None
+              else (f"failed: {r['error']}", *["–"] * 10))])
+    largest = max(s["ne"] for s in states)
+    best = []
+    for block in dict.fromkeys(r["block"] for r in rows):
+        ok = [r for r in rows if r["ne"] == largest and r["block"] == block and done(r)]
+        if not ok or (largest, block) not in cost:
+            continue
+        top = min(ok, key=lambda r: r["setup_s"] + r["solve_s"])
+        t = top["setup_s"] + top["solve_s"]
+        best.append(f"{block}: {top['config']}"
+                    + ("" if top["kind"] == "direct" else
+                       f", {cost[(largest, block)] / t:.2g}x faster than the direct solver's "
+                       "factorization + solve"
+                       + (f" and {recost[(largest, block)] / t:.2g}x faster than its "
+                          "refactorization + solve" if (largest, block) in recost else "")))
+    fits = fit(rows, rec["tolerance"], rec["maxiter"])
+    return _page(
+        f"The 3D kidney solid (`kidney_solid_mesh`, L_R = 10 mm) with Case IV's material and "
+        f"data, {states[0]['steps_before']} steps from t = 0, then in the next step the first "
+        "Newton solve of each block is intercepted and its tangent system A x = r (the "
+        "residual at that state and time) solved by each configuration in one process. "
+        "Setup: a direct solver's first factorization (\"Update\": its refactorization in "
+        "place, what Newton does on later tangents); a preconditioner's construction, for "
+        "one built from the element matrices during the tangent's assembly (bddc, h1amg) "
+        "the extra time of that assembly over a plain one measured just before it. Krylov "
+        f"solves to the relative tolerance {rec['tolerance']:g} in the method's own norm, "
+        f"at most {rec['maxiter']} iterations; \"residual\" is the true |r - A x| / |r| on the "
+        "free dofs; memory is the growth of the resident set while the object is built and "
+        "held. \"vs direct\": the direct solver's setup + solve over the row's, \"vs "
+        "Update\": the direct solver's Update + solve over the row's setup + solve, for rows "
+        f"that reached the tolerance (true residual within 10x). Medians of {rec['repeats']}"
+        " (a configuration that hits the iteration cap is run once); "
+        f"{rec['threads']} thread(s).",
+        f"Command: `{rec['command']}`; machine: {rec['machine']}; whole benchmark "
+        f"{rec['wall_s']:.0f} s. {_conditions(rec)}",
+        _table(["maxh [m]", "tetrahedra", "vertices", "t measured [s]", "frozen fraction",
+                "max d"],
+               [[f"{s['maxh']:g}", f"{s['ne']:,}", f"{s['nv']:,}", f"{s['t_measured']:.4g}",
+                 f"{s['frozen_fraction']:.2f}", f"{s['d_max']:.3f}"] for s in states]),
+        _table(["tetrahedra", "block (free dofs)", "configuration", "setup [s]",
+                "Update [s]", "solve [s]", "its", "residual", "memory [MB]", "factor nnz",
+                "tangent assembly [s]", "vs direct", "vs Update"], table),
+        fits and "Exponent of setup + solve against the block's free dofs (log-log least "
+                 "squares over the sizes at which the configuration reached the tolerance):",
+        fits and _table(["block", "configuration", "exponent", "sizes"],
+                        [[b, c, f"{e:.2f}", n] for (b, c), (e, n) in fits.items()]),
+        best and f"Fastest configuration at the tolerance on the largest mesh "
+                 f"({largest:,} tetrahedra), setup + solve: " + "; ".join(best) + ".")
+
+
 def _n(v, fmt=",") -> str:
     """``v`` formatted by ``fmt``, or a dash for a value not measured (None)."""
     return "–" if v is None else format(v, fmt)
@@ -518,6 +603,7 @@ RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gai
              "linear-solvers": render_linear_solvers, "compile-modes": render_compile_modes,
              "case1-scaling": render_case1_scaling, "case4-memory": render_case4_memory,
              "case1-window": render_case1_window, "case1-cost": render_case1_cost,
+             "solvers-3d": render_solvers_3d,
              **{kind: render_runs for kind in COLUMNS}}
 
 
