@@ -100,7 +100,15 @@ class Block:
         else:
             for f, (state, old) in zip(self.fields, states):
                 self.a += _integrals(f.residual_terms(state, tests, old, ctx), compile)
+        # the linear solver of the tangent systems (NewtonOptions.linear_solver)
         self.inverse = available_inverse(self.symmetric)
+        choice = self.options.linear_solver
+        if choice == "cg-jacobi" and not self.symmetric:
+            raise ValueError(f"NewtonOptions.linear_solver = 'cg-jacobi' for block "
+                             f"{self.name!r}: its tangent is not symmetric; use "
+                             "'gmres-jacobi' or 'direct'")
+        if choice != "direct":
+            self.inverse = choice
 
         self.freedofs = self.fes.FreeDofs()
         for s, dofs in (fixed_dofs or {}).items():

@@ -41,10 +41,16 @@ log = logging.getLogger("ngcryo")
 SOLVE_TOLERANCE = 1e-4
 #: direct solver -> the solver used instead when its solve misses SOLVE_TOLERANCE
 FALLBACK_SOLVERS = {"pardiso-symmetric": "sparsecholesky", "pardiso": "umfpack",
-                    "sparsecholesky": "umfpack"}
+                    "sparsecholesky": "umfpack", "cg-jacobi": "sparsecholesky",
+                    "gmres-jacobi": "umfpack"}
 
 #: what a fresh Newton step must decrease (NewtonOptions.monotonicity)
 MONOTONICITY_TESTS = ("residual", "correction")
+
+#: NewtonOptions.linear_solver: ``"direct"`` (the block's direct solver, ``DIRECT_SOLVERS``
+#: via ``block.available_inverse``) or a Krylov method preconditioned by the tangent's
+#: diagonal (``ITERATIVE_SOLVERS``)
+LINEAR_SOLVERS = ("direct", "cg-jacobi", "gmres-jacobi")
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,16 @@ class NewtonOptions:
     ``reuse_factorization``: modified Newton --
     a kept factorization's step is taken while it decreases the residual, and the tangent is
     refactorized after any step that contracted it by less than ``max_chord_rate``.
+
+    ``linear_solver``: how the tangent systems are solved (``LINEAR_SOLVERS``):
+    ``"direct"`` (default) factorizes them (pardiso, sparsecholesky or umfpack);
+    ``"cg-jacobi"`` (symmetric positive definite blocks: damage) and ``"gmres-jacobi"``
+    solve them by CG or GMRes preconditioned by the tangent's diagonal to the relative
+    residual ``KRYLOV_TOLERANCE``, a solve that misses ``SOLVE_TOLERANCE`` falling back to
+    a direct solver (``FALLBACK_SOLVERS``). On the 3D kidney solid the thermal+freezing and
+    damage tangents are mass-dominated and converge in a few tens of iterations at a
+    fraction of a factorization's time; the u--p saddle point does not (benchmarks/
+    RESULTS.md, "solvers-3d").
 
     ``monotonicity``: what a fresh Newton step must decrease. ``"residual"`` (default): the
     residual norms, as above. ``"correction"``: the affine-covariant restricted natural
@@ -88,6 +104,7 @@ class NewtonOptions:
     reuse_factorization: bool = True
     max_chord_rate: float = 0.25
     monotonicity: str = "residual"
+    linear_solver: str = "direct"
 
     def __post_init__(self):
         for name in ("max_its", "max_backtracks"):
@@ -99,6 +116,7 @@ class NewtonOptions:
             require_number(self, "first_step_growth", 0.0)
         require_bool(self, "reuse_factorization")
         require_choice(self, "monotonicity", MONOTONICITY_TESTS)
+        require_choice(self, "linear_solver", LINEAR_SOLVERS)
 
 
 @dataclass
@@ -158,7 +176,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         freedofs: BitArray of free dofs.
         ranges: list of slices, one per symbol, into the block's dof vector.
         scales: typical magnitude per symbol (for the increment test).
-        inverse: direct solver, a key of ``DIRECT_SOLVERS``.
+        inverse: linear solver, a key of ``DIRECT_SOLVERS`` or ``ITERATIVE_SOLVERS``.
         dirichlet_target: numpy array with the wanted values on the non-free dofs, or None.
         reference_norms: residual norms per symbol that count as "the first residual" (the
             block's largest so far in this step, from the earlier staggered passes); a
@@ -381,6 +399,46 @@ DIRECT_SOLVERS = {
 }
 
 
+#: relative residual (in the Krylov method's own norm) and most iterations of an iterative
+#: solve (``ITERATIVE_SOLVERS``)
+KRYLOV_TOLERANCE = 1e-8
+KRYLOV_MAXITER = 500
+
+#: iterative solvers: name -> Krylov method of ``ngsolve.krylovspace``, preconditioned by
+#: the diagonal of the tangent (Jacobi); see NewtonOptions.linear_solver
+ITERATIVE_SOLVERS = {"cg-jacobi": "CGSolver", "gmres-jacobi": "GMResSolver"}
+
+
+class KrylovInverse:
+    """An approximate inverse of a tangent on the free dofs by a Krylov method with a Jacobi
+    preconditioner, used like a factorization: ``x.data = inv * b`` solves to
+    ``KRYLOV_TOLERANCE`` from x = 0 (the non-free entries of b are ignored, those of x are
+    0), ``Update(mat)`` takes the reassembled tangent's new diagonal."""
+
+    def __init__(self, mat, freedofs, method: str):
+        self.freedofs, self.method = freedofs, method
+        self.Update(mat)
+
+    def Update(self, mat=None) -> None:
+        from ngsolve import Projector, krylovspace
+
+        if mat is not None:
+            self.mat = mat
+        proj = Projector(self.freedofs, True)
+        pre = proj @ self.mat.CreateSmoother(self.freedofs)
+        self.solver = getattr(krylovspace, ITERATIVE_SOLVERS[self.method])(
+            self.mat, pre, tol=KRYLOV_TOLERANCE, maxiter=KRYLOV_MAXITER)
+        self._op = self.solver @ proj
+
+    @property
+    def iterations(self) -> int:
+        """Krylov iterations of the last solve."""
+        return self.solver.iterations
+
+    def __mul__(self, vec):
+        return self._op * vec
+
+
 def as_flags(values: dict):
     """NGSolve ``Flags`` holding ``values`` (the ``flags=`` of ``BaseMatrix.Inverse``)."""
     from pyngcore import Flags
@@ -392,6 +450,8 @@ def as_flags(values: dict):
 
 
 def _new_inverse(mat, freedofs, inverse: str):
+    if inverse in ITERATIVE_SOLVERS:
+        return KrylovInverse(mat, freedofs, inverse)
     name, flags = DIRECT_SOLVERS[inverse]
     if not flags:
         return mat.Inverse(freedofs, inverse=name)
@@ -400,12 +460,15 @@ def _new_inverse(mat, freedofs, inverse: str):
 
 def _factorize(a, w, freedofs, inverse: str, cache, renew: bool = False):
     """Assemble the tangent at w and factorize it, reusing the symbolic step of a cached
-    factorization (``Update()``) unless ``renew``."""
+    factorization (``Update()``) unless ``renew``; an iterative solver
+    (``ITERATIVE_SOLVERS``) takes the new tangent's diagonal."""
     a.AssembleLinearization(w)
-    inv = (cache.get("inverse") if cache is not None and inverse in UPDATABLE and not renew
-           else None)
+    kept = inverse in UPDATABLE or inverse in ITERATIVE_SOLVERS  # (a new diagonal)
+    inv = cache.get("inverse") if cache is not None and kept and not renew else None
     if inv is None:
         inv = _new_inverse(a.mat, freedofs, inverse)
+    elif isinstance(inv, KrylovInverse):
+        inv.Update(a.mat)
     else:
         inv.Update()
     if cache is not None:
