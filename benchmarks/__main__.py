@@ -85,10 +85,10 @@ _CASE1_REFERENCE: dict = {}
 def _case1_scene(n, end_time, mode, dt=0.25, target=0.005):
     import dataclasses
 
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
     from ngcryo.scene import TimeStepOptions
 
-    scene = case1(n=n, dt=dt, end_time=end_time).scene
+    scene = case1(**WHOLE_SQUARE, n=n, dt=dt, end_time=end_time).scene
     if mode == "single":
         return dataclasses.replace(scene, substep=None, time_step=TimeStepOptions())
     if mode == "fixed":

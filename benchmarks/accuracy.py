@@ -67,7 +67,7 @@ GRIDS = {
     "fine": [("pressure, graded, quarter", 256, 34.2), ("pressure, graded, quarter", 512, 3.0)],
     # the reference sequence with Gamma: graded levels on the quarter, to the end
     "reference": [("pressure, graded, quarter", n, 34.2)
-                  for n in (16, 32, 64, 128, 192, 256, 96)],
+                  for n in (16, 32, 64, 96, 128, 192, 256)],
     "reference2": [("case2, graded, quarter", n, 34.2) for n in (16, 32, 64, 96, 128, 192)],
     "reference3": [("case3, quarter", n, 8.55) for n in (20, 40, 80, 160, 320)],
 }
@@ -313,7 +313,8 @@ def report(out: Path) -> str:
     """Markdown tables of the stored mesh sequences, one per end time."""
     from ngcryo.convergence import richardson
 
-    runs = [r for r in _stored(out) if r.get("grid") != "time"]
+    runs = [r for r in _stored(out) if r.get("grid") not in ("time", "reference-time")
+            and not r["variant"].endswith("quarter")]  # (the quarters: report_sequence)
     lines = []
     for end in sorted({r["end_time"] for r in runs}):
         instants = [end]
@@ -477,6 +478,34 @@ def report_sequence(out: Path, variant: str) -> str:
     return "\n".join(lines)
 
 
+def report_reference_time(out: Path) -> str:
+    """The reference mesh with the step controls scaled (``REFERENCE_TIME_GRID``): max d and
+    Gamma at the end per factor, and the change from the factor before."""
+    rows = []
+    for variant, n, end, f in [(REFERENCE_TIME_GRID[0][0], REFERENCE_TIME_GRID[0][1],
+                                REFERENCE_TIME_GRID[0][2], 1.0)] + REFERENCE_TIME_GRID:
+        path = out / "case1-diagnosis" / (f"{_key(variant, n, end)}.json" if f == 1.0 else
+                                          f"{_key(variant, n, end)}_f{f:g}.json")
+        if path.exists():
+            rows.append((f, json.loads(path.read_text())))
+    if len(rows) < 2:
+        return ""
+    n, end = rows[0][1]["n"], rows[0][1]["end_time"]
+    lines = [f"\n**Case I on the quarter of graded {n}², to t = {end:g} s, against the step "
+             "controls** (substep cap 0.04 s and damage increment 0.005, times the factor)\n",
+             "| factor | steps | CPU [s] | max d | change | Gamma [J/m] | change |",
+             "|---|---|---|---|---|---|---|"]
+    prev = None
+    for f, r in rows:
+        d, g = r["d_max"], r["crack_energy"][-1]
+        dd = f"{(d - prev[0]) / prev[0]:+.2%}" if prev else ""
+        dg = f"{(g - prev[1]) / prev[1]:+.2%}" if prev else ""
+        cpu = f"{r['cpu']:.0f}" if "cpu" in r else ""
+        lines.append(f"| {f:g} | {r['steps']} | {cpu} | {d:.5g} | {dd} | {g:.5g} | {dg} |")
+        prev = (d, g)
+    return "\n".join(lines)
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -525,6 +554,7 @@ def main(argv=None) -> int:
         out = Path(args.out)
         parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
                  "reference": report_reference(out),
+                 "reference-time": report_reference_time(out),
                  **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
                     for v, spec in SEQUENCES.items()}}
         if args.write:

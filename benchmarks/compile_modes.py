@@ -30,8 +30,8 @@ def measure(n: int, repeats: int) -> list[dict]:
     rows = []
     for mode in ("fast", "real"):
         t0 = time.perf_counter()
-        sim = Simulation(dataclasses.replace(cases.case1(n=n, end_time=1.0).scene,
-                                             compile=mode))
+        case = cases.case1(**cases.WHOLE_SQUARE, n=n, end_time=1.0)
+        sim = Simulation(dataclasses.replace(case.scene, compile=mode))
         sim.initialise()
         build = time.perf_counter() - t0
         sim.dt.Set(DT)

@@ -57,10 +57,10 @@ def measure(n: int, repeats: int) -> list[dict]:
     from ngsolve import TaskManager
 
     from ngcryo import Simulation
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
     from ngcryo.solvers.newton import DIRECT_SOLVERS
 
-    sim = Simulation(case1(n=n).scene)
+    sim = Simulation(case1(**WHOLE_SQUARE, n=n).scene)
     next(sim.steps())
     rows = []
     with TaskManager():  # as the cases run at this size (Simulation.threaded)

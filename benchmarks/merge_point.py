@@ -24,7 +24,7 @@ def main(argv=None) -> dict:
     import numpy as np
 
     from ngcryo import Simulation, output
-    from ngcryo.cases import L_R, case2, with_time_resolution
+    from ngcryo.cases import WHOLE_SQUARE, L_R, case2, with_time_resolution
 
     p = argparse.ArgumentParser(prog="python -m benchmarks.merge_point")
     p.add_argument("--n", type=int, default=32, help="quadrilaterals per side (default 32)")
@@ -33,8 +33,8 @@ def main(argv=None) -> dict:
     p.add_argument("--damage-increment", type=float, default=None)
     p.add_argument("--samples-per-substep", type=int, default=1)
     args = p.parse_args(argv)
-    case = with_time_resolution(case2(n=args.n, dt=args.dt), substep=args.substep,
-                                damage_increment=args.damage_increment)
+    case = with_time_resolution(case2(**WHOLE_SQUARE, n=args.n, dt=args.dt),
+                                substep=args.substep, damage_increment=args.damage_increment)
     scene = case.scene
     scene = dataclasses.replace(scene, time_step=dataclasses.replace(
         scene.time_step, samples_per_substep=args.samples_per_substep))

@@ -134,17 +134,18 @@ def worker_case1(n: int, end_time: float, fixed_dt: float = 0.0) -> dict:
     timers = _instrument()
     import dataclasses
 
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
     from ngcryo.scene import TimeStepOptions
     from ngcryo.simulation import Simulation
 
     t0 = time.perf_counter()
     if fixed_dt > 0:
-        scene = dataclasses.replace(case1(n=n, dt=fixed_dt, end_time=end_time).scene,
+        case = case1(**WHOLE_SQUARE, n=n, dt=fixed_dt, end_time=end_time)
+        scene = dataclasses.replace(case.scene,
                                     time_step=TimeStepOptions(
                                         substep_scheme="backward-euler"))
     else:
-        scene = case1(n=n, end_time=end_time).scene
+        scene = case1(**WHOLE_SQUARE, n=n, end_time=end_time).scene
     sim = Simulation(scene)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -440,11 +441,13 @@ def _case1_description(end_time: float, fixed_dt: float) -> str:
     """What a case1-scaling run does (its record's description)."""
     from ngcryo.cases import DEFAULTS
 
-    what = (f"`case1(n=N, dt={fixed_dt:g}, end_time={end_time:g})` with `time_step = "
+    what = (f"`case1(n=N, grading=0, quarter=False, dt={fixed_dt:g}, end_time={end_time:g})` with "
+            f"`time_step = "
             f"TimeStepOptions()`: fixed mechanics/damage steps and (T, phi) substeps of "
             f"{fixed_dt:g} s, no damage-increment control, so every N does the same steps"
             if fixed_dt > 0 else
-            f"`case1(n=N, end_time={end_time:g})`, the case defaults: multirate (T, phi) "
+            f"`case1(n=N, grading=0, quarter=False, end_time={end_time:g})`, the case "
+            f"defaults: multirate (T, phi) "
             f"substeps <= {DEFAULTS.substep:g} s, damage-controlled mechanics/damage steps")
     return (f"Case I ({what}) from t = 0 to {end_time:g} s; wall of `Simulation.steps()` "
             "(building the spaces and forms excluded, column build), each run in a fresh "

@@ -20,10 +20,10 @@ CONFIGS = (("backward-euler", False, "backward Euler, step-end sampling"),
 
 
 def run(scheme: str, sample: bool, n: int, end: float) -> dict:
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
     from ngcryo.simulation import Simulation
 
-    scene = case1(n=n, end_time=end).scene
+    scene = case1(**WHOLE_SQUARE, n=n, end_time=end).scene
     scene = dataclasses.replace(scene, time_step=dataclasses.replace(
         scene.time_step, substep_scheme=scheme, sample_history=sample))
     sim = Simulation(scene)

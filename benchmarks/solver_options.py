@@ -57,9 +57,9 @@ def _lines(n, end_time, dt, substep, rtol=None, predictor=True, reference=False,
     ``TimeStepOptions.substep_tolerance``); ``scheme``: ``TimeStepOptions.substep_scheme``
     (None: the case's)."""
     from ngcryo import Simulation
-    from ngcryo.cases import L_R, case1
+    from ngcryo.cases import WHOLE_SQUARE, L_R, case1
 
-    scene = case1(n=n, dt=dt, end_time=end_time).scene
+    scene = case1(**WHOLE_SQUARE, n=n, dt=dt, end_time=end_time).scene
     if rtol is None:
         scene = dataclasses.replace(scene, substep=substep)
         if tolerance is not None:

@@ -71,9 +71,9 @@ def _resolution(args):
     import ngcryo.cases as C
 
     if args.mode == "fixed":
-        return fixed_steps(C.case1(n=args.n, dt=args.dt, end_time=args.end).scene,
-                           args.substep, args.rtol)
-    scene = C.case1(n=args.n, end_time=args.end).scene
+        case = C.case1(**C.WHOLE_SQUARE, n=args.n, dt=args.dt, end_time=args.end)
+        return fixed_steps(case.scene, args.substep, args.rtol)
+    scene = C.case1(**C.WHOLE_SQUARE, n=args.n, end_time=args.end).scene
     thermal = dataclasses.replace(C.CASE_NEWTON, rtol=args.rtol, xtol=args.rtol)
     targets = {"d": args.d_target, **({"phi": args.phi_target} if args.phi_target else {})}
     steps = dataclasses.replace(scene.time_step, target_change=targets)

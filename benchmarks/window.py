@@ -39,11 +39,11 @@ def load_case1(folder: str):
     """(Simulation, metadata, n): Case I with the defaults at the checkpoint's mesh size,
     resumed from the checkpoint ``folder``."""
     from ngcryo import Simulation, checkpoint
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
 
     meta = checkpoint.read_metadata(folder)
     n = int(round((meta["fingerprint"]["elements"]) ** 0.5))
-    sim = Simulation(case1(n=n).scene)
+    sim = Simulation(case1(**WHOLE_SQUARE, n=n).scene)
     checkpoint.load(sim, folder)
     return sim, meta, n
 

@@ -71,7 +71,7 @@ def one_run(method: str, level, end: float) -> dict:
     cells = []
     with TaskManager():
         if method == "adaptive":
-            case = case1(n=ADAPTIVE_BASE, grading=GRADING, end_time=end)
+            case = case1(n=ADAPTIVE_BASE, grading=GRADING, quarter=False, end_time=end)
             base = square_mesh(L_R, n=ADAPTIVE_BASE, grading=GRADING, quads=False)
             runner = AdaptiveRun(dataclasses.replace(case.scene, mesh=base),
                                  AdaptOptions(h_front=float(level)))
@@ -84,7 +84,7 @@ def one_run(method: str, level, end: float) -> dict:
                                  default=0.0)
         else:
             case = case1(n=int(level), grading=GRADING if method == "graded" else 0.0,
-                         end_time=end)
+                         quarter=False, end_time=end)
             sim = Simulation(case.scene)
             for _ in sim.steps():
                 cells.append(sim.mesh.ne)

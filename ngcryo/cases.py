@@ -265,10 +265,20 @@ def _square_case(name, n, dt, end_time, overrides, displacement=(), pins=(),
     return Case(name, scene, ((0.0, L_R / 2), (line_end, L_R / 2)), instants, t_R)
 
 
-def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, refine: int = 0, grading: float = 0.0,
-          quarter: bool = False, **overrides) -> Case:
+#: the options of case1 / case2 for the whole square on uniform cells (the benchmarks that
+#: measure cost against cells per side use it)
+WHOLE_SQUARE = {"grading": 0.0, "quarter": False}
+
+
+def case1(n: int = 128, dt: float | None = None, end_time: float | None = None,
+          boundary_temperature=None, refine: int = 0, grading: float = 1.5,
+          quarter: bool = True, **overrides) -> Case:
     """Case I (§5.1): unconstrained freezing of the L_R square; paper mesh n = 200.
+
+    The defaults, the symmetric quarter of the 128 x 128 mesh graded towards the edges
+    (beta = 1.5), give max d 2 % below the converged reference at the cost of a 64 x 64
+    uniform square (docs/accuracy.md, "The error of each default"); the whole uniform
+    32 x 32 square (``n=32, grading=0, quarter=False``) is 22 % low.
 
     ``refine``: split every cell that many times (h / 2^refine; every case builder takes it,
     see :func:`ngcryo.geometry.refine_uniformly`; the step controls are scaled with it by
@@ -293,11 +303,13 @@ def case1(n: int = 32, dt: float | None = None, end_time: float | None = None,
     return c
 
 
-def case2(n: int = 32, dt: float | None = None, end_time: float | None = None,
-          boundary_temperature=None, refine: int = 0, grading: float = 0.0,
-          quarter: bool = False, **overrides) -> Case:
+def case2(n: int = 128, dt: float | None = None, end_time: float | None = None,
+          boundary_temperature=None, refine: int = 0, grading: float = 1.5,
+          quarter: bool = True, **overrides) -> Case:
     """Case II (§5.2): as Case I with u_2 = 0 bottom and u_2 = 0.02 L_R top;
-    ``boundary_temperature``, ``grading`` and ``refine`` as in :func:`case1`.
+    ``boundary_temperature``, ``grading`` and ``refine`` as in :func:`case1`. The defaults,
+    the symmetric quarter of the 128 x 128 graded mesh, give max d within 0.1 % and Gamma
+    about 4 % below the converged reference (docs/accuracy.md).
 
     ``quarter``: the lower-left quarter. The case is symmetric about x = L_R/2, and about
     y = L_R/2 up to a rigid translation: mirroring the deformation about the mid-line and
@@ -324,9 +336,13 @@ def freeze_thaw_protocol(T_m: float, period: float):
     return outer, inner
 
 
-def case3(maxh: float = L_R / 40, dt: float | None = None, end_time: float | None = None,
-          period: float = 8.55, refine: int = 0, quarter: bool = False, **overrides) -> Case:
+def case3(maxh: float = L_R / 80, dt: float | None = None, end_time: float | None = None,
+          period: float = 8.55, refine: int = 0, quarter: bool = True, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m.
+
+    The defaults, the quarter at maxh = L_R/80, give max d 4 % below the converged
+    reference and Gamma within 0.7 % of the finest level (docs/accuracy.md); the whole
+    annulus at maxh = L_R/40 is 12 % low in max d.
 
     ``quarter``: the case is symmetric about both axes, so run only the part in the first
     quadrant, with u_1 = 0 on the cut x = 0 and u_2 = 0 on y = 0 in place of the pins; the

@@ -41,7 +41,7 @@ def test_case1_symmetric_about_midline():
     """Case I is symmetric about X1 = L_R/2: the profiles of T, phi, d and P22 along
     X2 = L_R/2 are mirror images to 1e-6 of their range (the structured mesh and the pins
     respect the symmetry)."""
-    case = make_case("case1", mesh_size=20, end_time=0.05)
+    case = make_case("case1", mesh_size=20, end_time=0.05, grading=0.0, quarter=False)
     sim = Simulation(case.scene)
     sim.run()
     (x0, y0), (x1, _) = case.line

@@ -47,7 +47,7 @@ def test_richardson_claims_no_order_for_a_sequence_that_is_not_asymptotic(q):
     assert r["errors"][-1] == pytest.approx(abs(q[-1] - q[-2]))
 
 
-@pytest.mark.parametrize("name, size, area", [("case1", 4, 1.0), ("case4", 2.5e-3, 0.43300)])
+@pytest.mark.parametrize("name, size, area", [("case1", 4, 0.25), ("case4", 2.5e-3, 0.43300)])
 def test_refine_splits_every_cell_and_scales_the_step_controls(name, size, area):
     """refine = 2: 16x the cells, the same boundary names, the area of the geometry (the
     kidney's curved outline, 0.43300 L_R^2 (ngcryo.geometry.kidney_mesh), re-curved after

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from ngcryo import Simulation
-from ngcryo.cases import case1
+from ngcryo.cases import WHOLE_SQUARE, case1
 from ngcryo.scene import TimeStepOptions
 
 import sys
@@ -29,7 +29,7 @@ from benchmarks.solver_options import fixed_steps  # noqa: E402
 
 
 def _fixed(dt, substep, sample, n=8, end=0.2, per_substep=1):
-    scene = fixed_steps(case1(n=n, dt=dt, end_time=end).scene, substep, rtol=1e-8)
+    scene = fixed_steps(case1(n=n, dt=dt, end_time=end, **WHOLE_SQUARE).scene, substep, rtol=1e-8)
     return dataclasses.replace(scene, history_energy="displacement",
                                time_step=dataclasses.replace(
                                    scene.time_step, sample_history=sample,
@@ -131,7 +131,7 @@ def test_sampling_restores_the_fields():
 
 
 def test_sample_history_needs_substeps():
-    scene = dataclasses.replace(case1(n=2, end_time=0.1).scene, substep=None,
+    scene = dataclasses.replace(case1(n=2, end_time=0.1, **WHOLE_SQUARE).scene, substep=None,
                                 time_step=TimeStepOptions(sample_history=True))
     with pytest.raises(ValueError, match=r"sample_history = True needs multirate substeps"):
         scene.validate()

@@ -356,9 +356,9 @@ def test_summary_cost_per_block_adds_up():
     walls (all attempts)."""
     import dataclasses
 
-    from ngcryo.cases import case1
+    from ngcryo.cases import WHOLE_SQUARE, case1
 
-    scene = case1(n=8, end_time=0.3).scene
+    scene = case1(n=8, end_time=0.3, **WHOLE_SQUARE).scene
     sim = Simulation(dataclasses.replace(scene, time_step=dataclasses.replace(
         scene.time_step, first_step_fraction=1.0)))
     sim.run()

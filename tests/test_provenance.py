@@ -18,12 +18,12 @@ import ngcryo
 def test_summary_records_options_material_settings_and_versions(tmp_path):
     out = tmp_path / "run"
     subprocess.run([sys.executable, "-m", "ngcryo", "run", "case1", "--mesh-size", "4",
-                    "--end-time", "0.05", "--set", "G_c=1.0", "--out", str(out),
+                    "--end-time", "0.05", "--set", "G_c=1.0", "--no-quarter", "--out", str(out),
                     "--no-progress"], check=True, capture_output=True, text=True)
     prov = json.loads((out / "summary.json").read_text())["provenance"]
     assert prov["schema"] == 1
     assert prov["options"]["case"] == "case1" and prov["options"]["mesh_size"] == 4
-    assert prov["options"]["set"] == {"G_c": 1.0}
+    assert prov["options"]["set"] == {"G_c": 1.0} and prov["options"]["quarter"] is False
     scene = prov["scene"]
     assert scene["material"]["damage"]["G_c"] == 1.0
     assert scene["material"]["damage"]["l"] == ngcryo.representative_cases().damage.l

@@ -20,7 +20,7 @@ def _run(scene):
 
 @pytest.mark.parametrize("case", [case1, case2], ids=["case1", "case2"])
 def test_quarter_with_symmetry_conditions_repeats_the_full_square(case):
-    sim_full, d_full = _run(case(n=8, grading=1.5, end_time=0.5).scene)
+    sim_full, d_full = _run(case(n=8, grading=1.5, end_time=0.5, quarter=False).scene)
     sim_quarter, d_quarter = _run(case(n=8, grading=1.5, end_time=0.5, quarter=True).scene)
     assert sim_quarter.mesh.ne * 4 == sim_full.mesh.ne
     assert [t for t, _ in d_quarter] == [t for t, _ in d_full]  # the same steps
@@ -35,15 +35,75 @@ def test_quarter_is_refused_where_it_does_not_hold():
         case1(n=7, quarter=True)
 
 
-def test_case3_quarter_agrees_with_the_full_annulus_within_the_mesh_error():
-    """Case III's quarter is meshed on its own (not the full mesh's quarter), so it repeats
-    the full run only up to the discretization error: at maxh = L_R/20 the two max d lie
-    2.3 % apart, while one split of the cells changes max d by about 13 %
-    (docs/accuracy.md). Wrong symmetry conditions (e.g. the cuts free) would not agree."""
+def _mirrored_annulus(maxh):
+    """The whole square annulus made of Case III's quarter mesh and its three mirror
+    images (shared vertices on the cuts merged; mirrored triangles re-oriented), so that
+    the whole run and the quarter run see the same cells."""
+    from netgen.meshing import Element1D, Element2D, FaceDescriptor, MeshPoint, Pnt
+    from netgen.meshing import Mesh as NGMesh
+    from ngsolve import Mesh
+
+    from ngcryo.cases import L_R
+    from ngcryo.geometry import square_annulus_mesh
+
+    q = square_annulus_mesh(L_R, maxh=maxh, quarter=True).ngmesh
+    pts = [(p[0], p[1]) for p in q.Points()]
+    m = NGMesh(dim=2)
+    fd = m.Add(FaceDescriptor(surfnr=1, domin=1, bc=1))
+    m.SetMaterial(1, "solid")
+    ids = {}
+
+    def vertex(x, y):
+        key = (round(x * 1e12), round(y * 1e12))
+        if key not in ids:
+            ids[key] = m.Add(MeshPoint(Pnt(x, y, 0)))
+        return ids[key]
+
+    bc = {"outer": 1, "inner": 2}
+    for sx in (1, -1):
+        for sy in (1, -1):
+            def image(v):
+                x, y = pts[v.nr - 1]
+                return vertex(sx * x, sy * y)
+            flip = sx * sy < 0
+            for el in q.Elements2D():
+                vs = [image(v) for v in el.vertices]
+                m.Add(Element2D(fd, vs[::-1] if flip else vs))
+            for el in q.Elements1D():
+                name = q.GetBCName(el.index - 1)
+                if name in bc:
+                    vs = [image(v) for v in el.vertices]
+                    m.Add(Element1D(vs[::-1] if flip else vs, index=bc[name]))
+    m.SetBCName(0, "outer")
+    m.SetBCName(1, "inner")
+    return Mesh(m)
+
+
+def test_case3_quarter_repeats_the_whole_annulus_on_mirrored_cells():
+    """Case III's quarter (symmetry conditions on the cuts, no pins) against the whole
+    annulus (the paper's pins) on the quarter mesh mirrored into all four quadrants, to
+    t = P/2 at maxh L_R/20: the same steps, and max d and the stress to the solvers'
+    tolerance."""
+    import dataclasses
+
+    from ngsolve import CoefficientFunction
+
     from ngcryo.cases import L_R, case3
 
-    sim_q, d_q = _run(case3(maxh=L_R / 20, quarter=True).scene)
-    sim_f, d_f = _run(case3(maxh=L_R / 20).scene)
+    h, end = L_R / 20, 8.55 / 2
+    sim_q, d_q = _run(case3(maxh=h, quarter=True, end_time=end).scene)
+    whole = case3(maxh=h, quarter=False, end_time=end).scene
+    sim_f, d_f = _run(dataclasses.replace(whole, mesh=_mirrored_annulus(h)))
     assert set(sim_q.mesh.GetBoundaries()) == {"outer", "inner", "cut_x", "cut_y"}
+    assert sim_q.mesh.ne * 4 == sim_f.mesh.ne
+    assert [t for t, _ in d_q] == [t for t, _ in d_f]
     assert d_f[-1][1] > 0.01
-    assert abs(d_q[-1][1] - d_f[-1][1]) < 0.05 * d_f[-1][1]
+    dq, df = np.array([d for _, d in d_q]), np.array([d for _, d in d_f])
+    # the staggered and Newton tolerances are 1e-4 relative: the runs part by up to 4e-4 of
+    # max d on the way (measured) and meet at the end; a split of the cells moves max d by 10 %
+    assert np.max(np.abs(dq - df)) < 1e-3 * df[-1], np.max(np.abs(dq - df))
+    assert abs(dq[-1] - df[-1]) < 1e-4 * df[-1]
+    p11_q = CoefficientFunction(sim_q.quantity("P")[0, 0])
+    p11_f = CoefficientFunction(sim_f.quantity("P")[0, 0])
+    for x, y in ((0.0035, 0.0), (0.003, 0.001), (0.001, 0.004)):
+        assert abs(p11_q(sim_q.mesh(x, y)) - p11_f(sim_f.mesh(x, y))) < 1e-3 * 1e3  # Pa

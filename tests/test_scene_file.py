@@ -51,14 +51,14 @@ def test_case_file_is_the_case(name):
 
 
 def test_case1_file_runs_as_case1(tmp_path):
-    """At 4 x 4 cells to 0.5 s the file and case1() take the same steps to the same
-    max d, bit for bit."""
-    text = CASE1.read_text().replace("n = 32 ", "n = 4 ")
-    assert "n = 4 " in text
+    """At 8 x 8 cells (the quarter's 4 x 4) to 0.5 s the file and case1() take the same
+    steps to the same max d, bit for bit."""
+    text = CASE1.read_text().replace("n = 128 ", "n = 8 ")
+    assert "n = 8 " in text
     small = tmp_path / "case1_small.toml"
     small.write_text(text)
     runs = []
-    for case in (load_scene(small, end_time=0.5), case1(n=4, end_time=0.5)):
+    for case in (load_scene(small, end_time=0.5), case1(n=8, end_time=0.5)):
         sim = nc.Simulation(case.scene)
         d = [float(np.max(sim.store.gf["d"].vec.FV().NumPy())) for _ in sim.steps()]
         runs.append((sim.step_count, d))
@@ -246,7 +246,7 @@ def test_free_bodies_get_a_statically_determinate_support(tmp_path):
         rows = _rigid_rows(scene.pins, scene.mesh.dim)
         assert rows.shape == (n, n) and np.linalg.matrix_rank(rows) == n
     held = load_scene(shipped_scenes()["case2"]).scene
-    assert len(held.pins) == 1  # the file's own pins, none added
+    assert len(held.pins) == 0  # held by its displacement conditions: no pins added
 
 
 def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):

@@ -29,7 +29,8 @@ def _max_d(scene) -> float:
 def _pair(refine: int):
     """(multirate, paper scheme) max d of Case I, 16^2 x 2^refine, to t = 0.3 s; the paper
     scheme with backward-Euler steps of 0.01 s / 2^refine."""
-    multirate = make_case("case1", 16, end_time=0.3, refine=refine).scene
+    multirate = make_case("case1", 16, end_time=0.3, refine=refine, grading=0.0,
+                          quarter=False).scene
     paper = dataclasses.replace(multirate, groups=PAPER_GROUPS, substep=None,
                                 dt=0.01 / 2**refine,
                                 time_step=TimeStepOptions(substep_scheme="backward-euler"))

@@ -1,6 +1,6 @@
 """Stability matrix at CI size: hard settings of Case I (docs/stability.md).
 
-Every row builds Case I (``make_case("case1", ...)``) at ``CI_SIZE`` cells per side up to
+Every row builds Case I (``make_case("case1", ...)``, the whole uniform square) at ``CI_SIZE`` cells per side up to
 ``CI_END`` s (the 100x step row needs 2 s: its step is 2 s), changes one thing, and runs it
 with the cases' own step control. The contract: the run either
 
@@ -140,7 +140,7 @@ def build_scene(row: Row, size: int | None = None, end_time: float | None = None
     bt = row.boundary_temperature
     if row.id == THAW:
         bt = PiecewiseLinear((0.0, end), (T_M, 1.2 * T_M))
-    case = make_case("case1", mesh_size=n, end_time=end,
+    case = make_case("case1", mesh_size=n, end_time=end, grading=0.0, quarter=False,
                      overrides={**row.overrides, **({} if bt is None else
                                                     {"boundary_temperature": bt})})
     scene = case.scene
@@ -355,7 +355,8 @@ def test_stopped_run_message_has_residual_history(tmp_path):
 def _p22_profile(n, K, formulation):
     """Case I without damage (so that the stress field is comparable across meshes) at
     t = 0.1 s: P22 at 48 cell-centred points along the paper's line X2 = L_R / 2."""
-    case = make_case("case1", mesh_size=n, end_time=0.1, overrides={"K": K})
+    case = make_case("case1", mesh_size=n, end_time=0.1, overrides={"K": K}, grading=0.0,
+                     quarter=False)
     scene = dataclasses.replace(case.scene, physics=("thermal", "freezing", "mechanics"),
                                 groups=(("thermal", "freezing"), ("mechanics",)),
                                 time_step=TimeStepOptions(substep_scheme="backward-euler"),

@@ -18,15 +18,16 @@ import numpy as np
 import pytest
 
 from ngcryo import cli
-from ngcryo.cases import (DAMAGE_INCREMENT, FIRST_STEP_FRACTION, THERMAL_SUBSTEP, case1,
-                          with_time_resolution)
+from ngcryo.cases import (DAMAGE_INCREMENT, FIRST_STEP_FRACTION, THERMAL_SUBSTEP, WHOLE_SQUARE,
+                          case1, with_time_resolution)
 from ngcryo.simulation import CHANGE_CONTROL_FLOOR, Simulation
 
 
 def _final_fields(substep=None, damage_increment=None, n=8, end=0.1, dt=None):
     """Backward-Euler substeps (the cases' BDF2 reaches the mechanics steps' own error at
     the largest substep already: tests/test_bdf2.py has its order)."""
-    case = with_time_resolution(case1(n=n, end_time=end, dt=dt), substep, damage_increment)
+    case = with_time_resolution(case1(n=n, end_time=end, dt=dt, **WHOLE_SQUARE), substep,
+                                damage_increment)
     scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
         case.scene.time_step, substep_scheme="backward-euler", sample_history=False))
     sim = Simulation(scene)
@@ -55,7 +56,8 @@ def test_damage_increment_bounds_the_change_of_d_per_step():
     it takes more steps than the default 0.005 (Case I at 4 x 4 to 3 s, where d grows by
     about 0.01 after its initial jump: 31 against 22 steps, measured)."""
     increment = 0.0005
-    case = with_time_resolution(case1(n=4, end_time=3.0), damage_increment=increment)
+    case = with_time_resolution(case1(n=4, end_time=3.0, **WHOLE_SQUARE),
+                                damage_increment=increment)
     assert case.scene.time_step.target_change["d"] == increment
     sim = Simulation(case.scene)
     sim.initialise()
@@ -70,7 +72,7 @@ def test_damage_increment_bounds_the_change_of_d_per_step():
             checked += 1
         before = now
     assert checked >= 5
-    default = Simulation(case1(n=4, end_time=3.0).scene)
+    default = Simulation(case1(n=4, end_time=3.0, **WHOLE_SQUARE).scene)
     default.run()
     assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
 
@@ -83,7 +85,7 @@ def test_first_step_fraction_takes_the_first_step_of_the_redo_ladder():
     assert FIRST_STEP_FRACTION == CHANGE_CONTROL_FLOOR == 1 / 64
     runs = {}
     for fraction in (1.0, FIRST_STEP_FRACTION):
-        case = case1(n=6, end_time=0.25)
+        case = case1(n=6, end_time=0.25, **WHOLE_SQUARE)
         scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
             case.scene.time_step, first_step_fraction=fraction))
         sim = Simulation(scene)
@@ -106,7 +108,7 @@ def test_first_step_fraction_takes_the_first_step_of_the_redo_ladder():
     ({"damage_increment": -0.01}, r"damage_increment = -0\.01"),
 ])
 def test_with_time_resolution_refuses_bad_values(kwargs, pattern):
-    case = case1(n=2, end_time=0.1)
+    case = case1(n=2, end_time=0.1, **WHOLE_SQUARE)
     scene = case.scene
     with pytest.raises(ValueError, match=pattern):
         with_time_resolution(case, **kwargs)
