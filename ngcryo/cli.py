@@ -109,13 +109,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="split every cell K times (h / 2^K) and halve the substep cap and "
                         "the damage increment K times with it")
     r.add_argument("--grading", type=float, default=None, metavar="BETA",
-                   help=f"{graded}: cells graded towards the edges (default 0: uniform; see "
+                   help=f"{graded}: cells graded towards the edges (default 1.5; 0: uniform; see "
                         "ngcryo.geometry.edge_grading)")
     r.add_argument("--quarter", action=argparse.BooleanOptionalAction, default=None,
                    help="case1-case3: --quarter runs one symmetric quarter with symmetry "
                         "conditions on the cuts, --no-quarter the whole sample (default: the "
-                        "case's); the quarter gives the same answer on the same cells at a "
-                        "quarter of the cost; --mesh-size counts the whole square's cells "
+                        "case's: the quarter); the quarter gives the whole sample's answer at "
+                        "a quarter of the cost; --mesh-size counts the whole square's cells "
                         "(even)")
     r.add_argument("--history-energy", choices=("pressure", "displacement"), default=None,
                    help="how the damage-driving psi_0 is evaluated: from the mixed pressure "
