@@ -38,9 +38,9 @@ from .simulation import CHANGE_CONTROL_FLOOR
 from .solvers.newton import NewtonOptions
 from .solvers.staggered import StaggeredOptions
 
-__all__ = ["CASES", "CASE_MATERIAL", "DEFAULTS", "L_R", "REGISTRY", "T_COLD", "Case", "CaseDefaults", "CaseSpec",
-           "PiecewiseLinear", "case1", "case2", "case3", "case4", "initial_phi",
-           "register_case", "with_time_resolution"]
+__all__ = ["CASES", "CASE_MATERIAL", "DEFAULTS", "L_R", "REGISTRY", "T_COLD", "WHOLE_SQUARE",
+           "Case", "CaseDefaults", "CaseSpec", "PiecewiseLinear", "case1", "case2", "case3",
+           "case4", "initial_phi", "register_case", "with_time_resolution"]
 
 L_R = 10e-3  #: reference length of the representative cases [m]
 T_COLD = 193.0  #: boundary temperature of Cases I, II, IV [K] (-80 C)
