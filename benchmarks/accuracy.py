@@ -266,10 +266,13 @@ def _d_at(run: dict, t: float) -> float:
 #: stored ``ngcryo converge`` results (``convergence.json`` copied here) and their commands
 CONVERGE = {
     "converge-case1-16-0.5s.json": "ngcryo converge case1 --levels 3 --mesh-size 16 "
-                                   "--end-time 0.5",
-    "converge-case1-3s.json": "ngcryo converge case1 --levels 3 --end-time 3",
-    "converge-case2.json": "ngcryo converge case2 --levels 2",
-    "converge-case3.json": "ngcryo converge case3 --levels 2",
+                                   "--end-time 0.5 --no-quarter --grading 0",
+    "converge-case1-3s.json": "ngcryo converge case1 --levels 3 --end-time 3 --no-quarter "
+                              "--grading 0 --mesh-size 32",
+    "converge-case1-default-3s.json": "ngcryo converge case1 --levels 2 --end-time 3",
+    "converge-case2.json": "ngcryo converge case2 --levels 2 --no-quarter --grading 0 "
+                           "--mesh-size 32",
+    "converge-case3.json": "ngcryo converge case3 --levels 2 --no-quarter --mesh-size 0.00025",
     "converge-case4.json": "ngcryo converge case4 --levels 2",
 }
 
