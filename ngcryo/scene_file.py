@@ -311,8 +311,8 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         overrides: material parameters replacing the file's (``--set``).
         mesh_size: replaces the file's mesh size: ``geometry.n`` of a square given by its
             cells per side, else ``geometry.maxh`` (not for a Gmsh mesh, read as meshed).
-        substep, damage_increment: replace ``solver.substep`` / ``solver.damage_increment``
-            (``solver.recipe = "cases"`` only).
+        substep: replaces ``solver.substep`` (``solver.recipe = "cases"`` only).
+        damage_increment: replaces ``solver.damage_increment`` (the same).
 
     Returns:
         A Case whose ``scene`` is validated (``Scene.validate``) and whose ``extra``

@@ -21,6 +21,7 @@ from __future__ import annotations
 import difflib
 import re
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from . import geometry
 from .cases import DEFAULTS, Case
 from .parameters import Material, representative_cases
 from .scene import PHYSICS, Pin, Scene, _finite, _is_cf, _is_list
+
+if TYPE_CHECKING:
+    from ngsolve import Mesh
 
 __all__ = ["DEFAULT_DT", "RECIPES", "SEED_KEYS", "auto_pins", "build_case",
            "freezing_scene"]
@@ -53,16 +57,20 @@ def _fail(argument: str, value, allowed: str):
     raise ValueError(f"{_NAME}: {argument} = {show_value(value)}: {allowed}")
 
 
-def freezing_scene(mesh, *, end_time: float, material: Material | None = None,
-                   physics=PHYSICS, temperature: dict | None = None,
+def freezing_scene(mesh: Mesh, *, end_time: float, material: Material | None = None,
+                   physics: tuple | list = PHYSICS, temperature: dict | None = None,
                    convection: dict | None = None, heat_flux: dict | None = None,
-                   displacement=(), pins="auto", initial: dict | None = None,
-                   seed: dict | None = None, dt: float | None = None,
-                   output_times=None, output_tau=None, reference_length: float | None = None,
-                   name: str = "scene", description: str = "", recipe: str = "cases",
+                   displacement: tuple | list = (), pins: str | tuple | list = "auto",
+                   initial: dict | None = None, seed: dict | None = None,
+                   dt: float | None = None, output_times: tuple | list | None = None,
+                   output_tau: tuple | list | None = None,
+                   reference_length: float | None = None, name: str = "scene",
+                   description: str = "", recipe: str = "cases",
                    substep: float | None = None, damage_increment: float | None = None,
-                   line=None, probe=None, lines: dict | None = None,
-                   probes: dict | None = None, vtk_times=None, slices=None) -> Case:
+                   line: tuple | None = None, probe: tuple | None = None,
+                   lines: dict | None = None, probes: dict | None = None,
+                   vtk_times: tuple | list | None = None,
+                   slices: tuple | list | None = None) -> Case:
     """A freezing scene of your own sample, as a :class:`~ngcryo.cases.Case`.
 
     Args:
@@ -72,9 +80,9 @@ def freezing_scene(mesh, *, end_time: float, material: Material | None = None,
         material: a :class:`~ngcryo.parameters.Material`; default the Table of the
             representative cases (:func:`ngcryo.representative_cases`).
         physics: the active fields, a subset of ``ngcryo.PHYSICS`` (default all four).
-        temperature, heat_flux: boundary regex -> value [K], [W/m^2] (a number, a
-            CoefficientFunction of the place, ``f(t)`` or a
-            :class:`~ngcryo.cases.PiecewiseLinear` table).
+        temperature: boundary regex -> value [K] (a number, a CoefficientFunction of the
+            place, ``f(t)`` or a :class:`~ngcryo.cases.PiecewiseLinear` table).
+        heat_flux: boundary regex -> value [W/m^2], the same forms.
         convection: boundary regex -> :class:`~ngcryo.scene.Convection`,
             q . n = h (T - T_bath(t)).
         displacement: a list of :class:`~ngcryo.scene.DisplacementBC`.
@@ -93,14 +101,17 @@ def freezing_scene(mesh, *, end_time: float, material: Material | None = None,
         output_times: instants [s] of profiles, contour panels and VTK files; or
             ``output_tau``: the same in units of t_R = C_v L^2 / K_R, L the
             ``reference_length`` or else the mesh's largest extent. Default: start and end.
-        name, description: the run's name and a line for its summary.
+        name: the run's name.
+        description: a line for its summary.
         recipe: ``"cases"`` (default): the representative cases' step control and solvers;
             ``"default"``: the plain defaults of :class:`~ngcryo.scene.Scene`.
-        substep, damage_increment: the cases' largest (T, phi) substep [s] and wanted
-            largest change of d per step (``recipe="cases"`` only).
-        line, lines: the profile line (two points; default along X_1 through the middle
-            of the bounding box) and named further lines, name -> (p0, p1).
-        probe, probes: a probe point and named further ones, name -> point.
+        substep: the cases' largest (T, phi) substep [s] (``recipe="cases"`` only).
+        damage_increment: the wanted largest change of d per step (the same).
+        line: the profile line (two points; default along X_1 through the middle of the
+            bounding box).
+        lines: named further lines, name -> (p0, p1).
+        probe: a probe point.
+        probes: named further probes, name -> point.
         vtk_times: VTK instants [s] besides the final state; default the output instants.
         slices: the contour planes of a 3D mesh, ((normal, at), ...), normal "x", "y" or
             "z"; default the bounding box's mid-planes.
