@@ -74,6 +74,9 @@ GRIDS = {
 #: the time grid: (cells per side, end time, step-control factor): the largest (T, phi)
 #: substep and the damage increment times the factor, on one mesh
 TIME_GRID = [(32, 3.0, f) for f in (1.0, 0.5, 0.25, 0.125)]
+#: which time control the time error comes from, one at a time on the graded quarter of 64²:
+#: (substep factor, damage-increment factor, history samples per substep)
+TIME_SPLIT_GRID = [(1.0, 1.0, 1), (0.5, 1.0, 1), (1.0, 0.5, 1), (1.0, 1.0, 4)]
 #: the reference's time error: (variant, cells per side, end time, step-control factor)
 REFERENCE_TIME_GRID = [("pressure, graded, quarter", 128, 34.2, f) for f in (0.5, 0.25)]
 
@@ -151,9 +154,11 @@ def _key(variant: str, n: int, end: float) -> str:
     return f"{variant.replace(', ', '-').replace(' ', '')}_n{n}_t{end:g}"
 
 
-def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
+def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
+          split: tuple = (1.0, 1.0, 1)) -> dict:
     """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
-    ``time_factor`` scales the substep cap and the damage increment."""
+    ``time_factor`` scales the substep cap and the damage increment; ``split`` = (substep
+    factor, damage-increment factor, history samples per substep) changes them one by one."""
     from ngsolve import VERTEX, NodeId, TaskManager
 
     from ngcryo import Simulation
@@ -180,6 +185,11 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
                              case.scene.time_step.target_change["d"] * time_factor)
+    if split != (1.0, 1.0, 1):
+        with_time_resolution(case, case.scene.substep * split[0],
+                             case.scene.time_step.target_change["d"] * split[1])
+        case.scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+            case.scene.time_step, samples_per_substep=int(split[2])))
     # the history rule is fixed by the simulation (2 x the displacement order): swapped here
     ngcryo.simulation.DamageField = lambda **_: DamageField(history_order=history_order)
     try:
@@ -203,7 +213,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0) -> dict:
     where = [float(c) for c in sim.mesh.vertices[k].point]
     return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
-            "history_order": history_order, "overrides": overrides,
+            "history_order": history_order, "overrides": overrides, "split": list(split),
             "cells": int(sim.mesh.ne),
             "steps": sim.step_count, "wall": wall, "cpu": cpu, "d_max": series[-1][1],
             "where": where, "series": series, "crack_energy": gamma}
@@ -229,6 +239,17 @@ def diagnose(grid: str, out: Path) -> None:
                       f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
         if grid == "time":
             return
+    if grid == "time-split":
+        for split in TIME_SPLIT_GRID:
+            path = folder / (f"time-split_n64_t34.2_s{split[0]:g}_i{split[1]:g}_k{split[2]}"
+                             ".json")
+            if not path.exists():
+                result = dict(probe("pressure, graded, quarter", 64, 34.2, split=split),
+                              grid="time-split")
+                _store(path, result)
+                print(f"time split {split}: max d {result['d_max']:.6f} "
+                      f"({result['steps']} steps)", flush=True)
+        return
     if grid == "reference-time":
         for variant, n, end, f in REFERENCE_TIME_GRID:
             path = folder / f"{_key(variant, n, end)}_f{f:g}.json"
@@ -316,7 +337,8 @@ def report(out: Path) -> str:
     """Markdown tables of the stored mesh sequences, one per end time."""
     from ngcryo.convergence import richardson
 
-    runs = [r for r in _stored(out) if r.get("grid") not in ("time", "reference-time")
+    runs = [r for r in _stored(out)
+            if r.get("grid") not in ("time", "reference-time", "time-split")
             and not r["variant"].endswith("quarter")]  # (the quarters: report_sequence)
     lines = []
     for end in sorted({r["end_time"] for r in runs}):
@@ -366,7 +388,7 @@ def report_reference(out: Path) -> str:
 
     runs = [r for r in _stored(out) if r["variant"] in ("pressure, graded",
                                                          "pressure, graded, quarter")
-            and r.get("time_factor", 1.0) == 1.0]
+            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") != "time-split"]
     levels = sorted({r["n"] for r in runs})
     lines = ["\n**Case I on edge-graded meshes (beta = 1.5), the finest levels on the symmetric "
              "quarter: max d**\n",
@@ -416,7 +438,7 @@ def report_sequence(out: Path, variant: str) -> str:
 
     title, mesh = SEQUENCES[variant]
     runs = {r["n"]: r for r in _stored(out) if r["variant"] == variant
-            and r.get("time_factor", 1.0) == 1.0}
+            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") != "time-split"}
     if not runs:
         return ""
     end = max(r["end_time"] for r in runs.values())
@@ -509,6 +531,30 @@ def report_reference_time(out: Path) -> str:
     return "\n".join(lines)
 
 
+def report_time_split(out: Path) -> str:
+    """The time controls one at a time (``TIME_SPLIT_GRID``): max d and Gamma at the end and
+    their change from the default controls."""
+    runs = sorted((r for r in _stored(out) if r.get("grid") == "time-split"),
+                  key=lambda r: [-v for v in r["split"][:2]] + [r["split"][2]])
+    base = next((r for r in runs if r["split"] == [1.0, 1.0, 1]), None)
+    if base is None:
+        return ""
+    lines = ["\n**Case I on the quarter of graded 64², to t = 34.2 s: one time control at a "
+             "time**\n",
+             "| substep cap | damage increment | history samples per substep | steps | CPU [s] "
+             "| max d | change | Gamma [J/m] | change |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        fs, fi, k = r["split"]
+        d, g = r["d_max"], r["crack_energy"][-1]
+        g0 = base["crack_energy"][-1]
+        change = ("", "") if r is base else (f"{(d - base['d_max']) / base['d_max']:+.2%}",
+                                             f"{(g - g0) / g0:+.2%}")
+        lines.append(f"| {0.04 * fs:g} s | {0.005 * fi:g} | {k} | {r['steps']} | "
+                     f"{r['cpu']:.0f} | {d:.6g} | {change[0]} | {g:.5g} | {change[1]} |")
+    return "\n".join(lines)
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -531,7 +577,7 @@ def main(argv=None) -> int:
     d = sub.add_parser("diagnose")
     d.add_argument("--grid", default="short",
                    choices=("short", "full", "l", "beta", "fine", "reference", "reference2",
-                            "reference3", "reference-time", "time", "all"))
+                            "reference3", "reference-time", "time-split", "time", "all"))
     d.add_argument("--out", default=str(HERE / "results"))
     d.add_argument("--threads", type=int, default=None,
                    help="NGSolve threads (default: all cores); with 1, also run as "
@@ -558,6 +604,7 @@ def main(argv=None) -> int:
         parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
                  "reference": report_reference(out),
                  "reference-time": report_reference_time(out),
+                 "time-split": report_time_split(out),
                  **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
                     for v, spec in SEQUENCES.items()}}
         if args.write:
