@@ -77,6 +77,11 @@ TIME_GRID = [(32, 3.0, f) for f in (1.0, 0.5, 0.25, 0.125)]
 #: which time control the time error comes from, one at a time on the graded quarter of 64²:
 #: (substep factor, damage-increment factor, history samples per substep)
 TIME_SPLIT_GRID = [(1.0, 1.0, 1), (0.5, 1.0, 1), (1.0, 0.5, 1), (1.0, 1.0, 4)]
+#: the damage increment alone on Case I's default mesh (graded quarter of 128²), one grid
+#: per factor so that two can run side by side: grid name -> increment factor
+INCREMENT_GRIDS = {"increment-half": 0.5, "increment-quarter": 0.25}
+#: the grids whose runs vary the time controls, outside the mesh sequences
+SIDE_GRIDS = ("time-split", "increment")
 #: the reference's time error: (variant, cells per side, end time, step-control factor)
 REFERENCE_TIME_GRID = [("pressure, graded, quarter", 128, 34.2, f) for f in (0.5, 0.25)]
 
@@ -250,6 +255,16 @@ def diagnose(grid: str, out: Path) -> None:
                 print(f"time split {split}: max d {result['d_max']:.6f} "
                       f"({result['steps']} steps)", flush=True)
         return
+    if grid in INCREMENT_GRIDS:
+        split = (1.0, INCREMENT_GRIDS[grid], 1)
+        path = folder / f"increment_n128_t34.2_i{split[1]:g}.json"
+        if not path.exists():
+            result = dict(probe("pressure, graded, quarter", 128, 34.2, split=split),
+                          grid="increment")
+            _store(path, result)
+            print(f"increment x{split[1]:g} n=128: max d {result['d_max']:.6f} "
+                  f"({result['steps']} steps)", flush=True)
+        return
     if grid == "reference-time":
         for variant, n, end, f in REFERENCE_TIME_GRID:
             path = folder / f"{_key(variant, n, end)}_f{f:g}.json"
@@ -338,7 +353,7 @@ def report(out: Path) -> str:
     from ngcryo.convergence import richardson
 
     runs = [r for r in _stored(out)
-            if r.get("grid") not in ("time", "reference-time", "time-split")
+            if r.get("grid") not in ("time", "reference-time", *SIDE_GRIDS)
             and not r["variant"].endswith("quarter")]  # (the quarters: report_sequence)
     lines = []
     for end in sorted({r["end_time"] for r in runs}):
@@ -388,7 +403,7 @@ def report_reference(out: Path) -> str:
 
     runs = [r for r in _stored(out) if r["variant"] in ("pressure, graded",
                                                          "pressure, graded, quarter")
-            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") != "time-split"]
+            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") not in SIDE_GRIDS]
     levels = sorted({r["n"] for r in runs})
     lines = ["\n**Case I on edge-graded meshes (beta = 1.5), the finest levels on the symmetric "
              "quarter: max d**\n",
@@ -438,7 +453,7 @@ def report_sequence(out: Path, variant: str) -> str:
 
     title, mesh = SEQUENCES[variant]
     runs = {r["n"]: r for r in _stored(out) if r["variant"] == variant
-            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") != "time-split"}
+            and r.get("time_factor", 1.0) == 1.0 and r.get("grid") not in SIDE_GRIDS}
     if not runs:
         return ""
     end = max(r["end_time"] for r in runs.values())
@@ -528,6 +543,22 @@ def report_reference_time(out: Path) -> str:
         cpu = f"{r['cpu']:.0f}" if "cpu" in r else ""
         lines.append(f"| {f:g} | {r['steps']} | {cpu} | {d:.5g} | {dd} | {g:.5g} | {dg} |")
         prev = (d, g)
+    inc = sorted((r for r in _stored(out) if r.get("grid") == "increment"),
+                 key=lambda r: -r["split"][1])
+    if inc:
+        lines += ["\nThe damage increment alone (the substep cap kept at 0.04 s):\n",
+                  "| increment factor | steps | CPU [s] | max d | change | Gamma [J/m] | change |",
+                  "|---|---|---|---|---|---|---|"]
+        d0, g0 = rows[0][1]["d_max"], rows[0][1]["crack_energy"][-1]
+        prev = (d0, g0)
+        lines.append(f"| 1 | {rows[0][1]['steps']} | {rows[0][1].get('cpu', 0):.0f} | "
+                     f"{d0:.5g} |  | {g0:.5g} |  |")
+        for r in inc:
+            d, g = r["d_max"], r["crack_energy"][-1]
+            lines.append(f"| {r['split'][1]:g} | {r['steps']} | {r['cpu']:.0f} | {d:.5g} | "
+                         f"{(d - prev[0]) / prev[0]:+.2%} | {g:.5g} | "
+                         f"{(g - prev[1]) / prev[1]:+.2%} |")
+            prev = (d, g)
     return "\n".join(lines)
 
 
@@ -577,7 +608,8 @@ def main(argv=None) -> int:
     d = sub.add_parser("diagnose")
     d.add_argument("--grid", default="short",
                    choices=("short", "full", "l", "beta", "fine", "reference", "reference2",
-                            "reference3", "reference-time", "time-split", "time", "all"))
+                            "reference3", "reference-time", "time-split", *INCREMENT_GRIDS,
+                            "time", "all"))
     d.add_argument("--out", default=str(HERE / "results"))
     d.add_argument("--threads", type=int, default=None,
                    help="NGSolve threads (default: all cores); with 1, also run as "
