@@ -230,50 +230,46 @@ def _store(path: Path, result: dict) -> None:
     tmp.replace(path)
 
 
+def _run_missing(path: Path, grid: str, label: str, variant: str, n: int, end: float,
+                 **options) -> None:
+    """Run ``probe(variant, n, end, **options)`` unless ``path`` holds it; store it tagged
+    with ``grid`` and print one line starting with ``label``."""
+    if path.exists():
+        return
+    result = dict(probe(variant, n, end, **options), grid=grid)
+    _store(path, result)
+    print(f"{label}: max d {result['d_max']:.6f} ({result['steps']} steps, "
+          f"{result['wall']:.0f} s)", flush=True)
+
+
 def diagnose(grid: str, out: Path) -> None:
-    """Run the grid's missing runs (``grid``: short, full, time or all)."""
+    """Run the grid's missing runs (``grid``: a key of GRIDS, a side grid or all)."""
     folder = out / "case1-diagnosis"
     folder.mkdir(parents=True, exist_ok=True)
     if grid in ("time", "all"):
         for n, end, f in TIME_GRID:
-            path = folder / f"time_n{n}_t{end:g}_f{f:g}.json"
-            if not path.exists():
-                result = dict(probe("pressure", n, end, f), grid="time")
-                _store(path, result)
-                print(f"time factor {f:g} n={n} t={end:g}: max d {result['d_max']:.6f} "
-                      f"({result['steps']} steps, {result['wall']:.0f} s)", flush=True)
+            _run_missing(folder / f"time_n{n}_t{end:g}_f{f:g}.json", "time",
+                         f"time factor {f:g} n={n} t={end:g}", "pressure", n, end,
+                         time_factor=f)
         if grid == "time":
             return
     if grid == "time-split":
         for split in TIME_SPLIT_GRID:
-            path = folder / (f"time-split_n64_t34.2_s{split[0]:g}_i{split[1]:g}_k{split[2]}"
-                             ".json")
-            if not path.exists():
-                result = dict(probe("pressure, graded, quarter", 64, 34.2, split=split),
-                              grid="time-split")
-                _store(path, result)
-                print(f"time split {split}: max d {result['d_max']:.6f} "
-                      f"({result['steps']} steps)", flush=True)
+            name = f"time-split_n64_t34.2_s{split[0]:g}_i{split[1]:g}_k{split[2]}.json"
+            _run_missing(folder / name, "time-split", f"time split {split}",
+                         "pressure, graded, quarter", 64, 34.2, split=split)
         return
     if grid in INCREMENT_GRIDS:
         split = (1.0, INCREMENT_GRIDS[grid], 1)
-        path = folder / f"increment_n128_t34.2_i{split[1]:g}.json"
-        if not path.exists():
-            result = dict(probe("pressure, graded, quarter", 128, 34.2, split=split),
-                          grid="increment")
-            _store(path, result)
-            print(f"increment x{split[1]:g} n=128: max d {result['d_max']:.6f} "
-                  f"({result['steps']} steps)", flush=True)
+        _run_missing(folder / f"increment_n128_t34.2_i{split[1]:g}.json", "increment",
+                     f"increment x{split[1]:g} n=128", "pressure, graded, quarter", 128,
+                     34.2, split=split)
         return
     if grid == "reference-time":
         for variant, n, end, f in REFERENCE_TIME_GRID:
-            path = folder / f"{_key(variant, n, end)}_f{f:g}.json"
-            if not path.exists():
-                result = dict(probe(variant, n, end, f), grid="reference-time")
-                _store(path, result)
-                print(f"{variant} time factor {f:g} n={n} t={end:g}: max d "
-                      f"{result['d_max']:.6f} ({result['steps']} steps, {result['wall']:.0f} s)",
-                      flush=True)
+            _run_missing(folder / f"{_key(variant, n, end)}_f{f:g}.json", "reference-time",
+                         f"{variant} time factor {f:g} n={n} t={end:g}", variant, n, end,
+                         time_factor=f)
         return
     runs = (GRIDS["short"] + GRIDS["full"] + GRIDS["l"] + GRIDS["beta"] if grid == "all"
             else GRIDS[grid])
