@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ast
 import csv
+import dataclasses
 import difflib
 import math
 import re
@@ -38,8 +39,8 @@ from .user_scene import (
     show_value,
 )
 
-__all__ = ["PRESETS", "RUN_OPTIONS", "SHAPES", "auto_pins", "check_scene", "load_scene",
-           "scenes_folder", "shipped_scenes"]
+__all__ = ["HISTORY_ENERGIES", "PRESETS", "RUN_OPTIONS", "SHAPES", "auto_pins", "check_scene",
+           "load_scene", "material_parameters", "scenes_folder", "shipped_scenes"]
 
 #: built-in shapes: their builder, dimension, keyword arguments and boundary names
 SHAPES: dict[str, dict[str, Any]] = {
@@ -67,15 +68,19 @@ PRESETS = {
 }
 
 _TOP = ("name", "description", "physics", "geometry", "material", "boundary", "initial",
-        "pins", "timing", "outputs", "solver")
+        "pins", "timing", "outputs", "solver", "whole")
+#: the tables a ``[whole]`` table may give (they replace the quarter's for ``quarter = false``)
+_WHOLE = ("boundary", "initial", "pins", "outputs")
 _GEOMETRY_FILE = ("file", "maxh", "local_maxh", "curve_order")
 _GEOMETRY_COMMON = ("shape", "refine")
 _BOUNDARY = ("temperature", "convection", "heat_flux", "displacement")
 _INITIAL = ("T", "phi", "d", "seed")
 _SEED = SEED_KEYS
-_TIMING = ("end_time", "dt", "output_times", "output_tau", "reference_length")
+_TIMING = ("end_time", "end_tau", "dt", "output_times", "output_tau", "reference_length")
 _OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times", "slices")
-_SOLVER = ("recipe", "substep", "damage_increment")
+_SOLVER = ("recipe", "substep", "damage_increment", "history_energy")
+#: the values of ``solver.history_energy`` (``Scene.history_energy``)
+HISTORY_ENERGIES = ("pressure", "displacement")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
 _AXES = ("x", "y", "z")
 #: functions and names an expression may use (``x``, ``y``, ``z``: the coordinates [m])
@@ -295,12 +300,15 @@ def _evaluate(node):
 
 # -- the loader ----------------------------------------------------------------------------
 #: run options :func:`load_scene` replaces in a file (besides the material parameters)
-RUN_OPTIONS = ("mesh_size", "dt", "end_time", "substep", "damage_increment")
+RUN_OPTIONS = ("mesh_size", "dt", "end_time", "substep", "damage_increment", "refine",
+               "grading", "quarter", "history_energy")
 
 
 def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | None = None,
                overrides: dict | None = None, mesh_size: float | None = None,
-               substep: float | None = None, damage_increment: float | None = None) -> Case:
+               substep: float | None = None, damage_increment: float | None = None,
+               refine: int | None = None, grading: float | None = None,
+               quarter: bool | None = None, history_energy: str | None = None) -> Case:
     """Read the scene file ``path`` (TOML) into a :class:`~ngcryo.cases.Case`.
 
     Args:
@@ -313,6 +321,16 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
             cells per side, else ``geometry.maxh`` (not for a Gmsh mesh, read as meshed).
         substep: replaces ``solver.substep`` (``solver.recipe = "cases"`` only).
         damage_increment: replaces ``solver.damage_increment`` (the same).
+        refine: replaces ``geometry.refine``: every cell split that many times (h / 2^refine,
+            the grading kept, a curved boundary re-curved); an int >= 0. The step controls
+            are not scaled with it (:func:`ngcryo.case_runner.make_case` does that).
+        grading: replaces ``geometry.grading`` (shape = "square" only).
+        quarter: replaces ``geometry.quarter`` (shape = "square" or "square_annulus").
+            False on a file whose ``geometry.quarter = true`` needs its ``[whole]`` table
+            (the whole shape's boundary, initial, pins and outputs tables); True needs a
+            file of the quarter. False on a shape without a quarter keeps it whole.
+        history_energy: replaces ``solver.history_energy`` (``Scene.history_energy``:
+            "pressure" or "displacement").
 
     Returns:
         A Case whose ``scene`` is validated (``Scene.validate``) and whose ``extra``
@@ -323,7 +341,9 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
     """
     return _assemble(_parse(path, end_time=end_time, dt=dt, overrides=overrides,
                             mesh_size=mesh_size, substep=substep,
-                            damage_increment=damage_increment))
+                            damage_increment=damage_increment, refine=refine,
+                            grading=grading, quarter=quarter,
+                            history_energy=history_energy))
 
 
 def check_scene(path: str | Path, **options) -> dict:
@@ -351,7 +371,8 @@ def _digest(path: Path) -> str:
 
 
 def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, substep=None,
-           damage_increment=None) -> dict:
+           damage_increment=None, refine=None, grading=None, quarter=None,
+           history_energy=None) -> dict:
     """Every check that needs no mesh; the parts :func:`_assemble` builds the case of."""
     path = Path(path)
     if not path.is_file():
@@ -364,6 +385,11 @@ def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, subs
     r = _Reader(path)
     r.keys(data, _TOP, "")
     size_key = _options(r, data, mesh_size, substep, damage_increment)
+    _geometry_options(r, data, refine, grading, quarter)
+    if history_energy is not None:
+        solver = data.get("solver", {})
+        data["solver"] = {**solver, "history_energy": history_energy} if isinstance(
+            solver, dict) else solver
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name:
         r.fail("name", name, "must be a non-empty string")
@@ -376,7 +402,7 @@ def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, subs
     boundary = _boundaries(r, data.get("boundary", {}), dim, known)
     pins = _pins(r, data.get("pins", "auto"), dim)
     initial = _initial(r, data.get("initial", {}), known, outline is not None)
-    timing = _timing(r, data.get("timing", _NOTHING), end_time, dt)
+    timing = _timing(r, data.get("timing", _NOTHING), end_time, dt, material)
     outputs = _outputs(r, data.get("outputs", {}), dim, timing, end_time)
     solver = _solver(r, data.get("solver", {}))
     files = {path.name: _digest(path)}
@@ -413,6 +439,54 @@ def _options(r, data, mesh_size, substep, damage_increment):
         solver = {**solver, option: value}
         data["solver"] = solver
     return key
+
+
+def _geometry_options(r, data, refine, grading, quarter):
+    """Put ``refine``, ``grading`` and ``quarter`` into ``[geometry]`` (checked there as the
+    file's own entries) and, for the whole shape of a quarter's file, its ``[whole]``
+    tables in place of the quarter's. Options the geometry has no entry for are refused."""
+    g = data.get("geometry")
+    g = dict(g) if isinstance(g, dict) else g
+    shape = g.get("shape") if isinstance(g, dict) else None
+    keys = SHAPES[shape]["keys"] if shape in SHAPES else ()
+    what = f"the {shape}" if shape in SHAPES else "a geometry file"
+    if refine is not None:
+        if isinstance(refine, bool) or not isinstance(refine, int) or refine < 0:
+            r.fail("refine", refine, "must be an int >= 0 (cells split 2^refine times per "
+                   "direction)")
+        if isinstance(g, dict):
+            g["refine"] = refine
+    if grading is not None:
+        if "grading" not in keys:
+            r.fail("grading", grading, f"{what} has no geometry.grading; allowed only for "
+                   "shape = 'square'")
+        g["grading"] = grading
+    whole = data.pop("whole", _NOTHING)
+    quartered = isinstance(g, dict) and g.get("quarter") is True  # the file's own
+    if whole is not _NOTHING:
+        r.keys(whole, _WHOLE, "whole")
+        if not quartered:
+            r.fail("whole", _NOTHING, "only in a file of a symmetric quarter (geometry.quarter "
+                   "= true): the tables of the whole shape, used for quarter = false")
+    if quarter is not None:
+        if not isinstance(quarter, bool):
+            r.fail("quarter", quarter, "must be True or False")
+        if "quarter" not in keys:
+            if quarter:
+                r.fail("quarter", quarter, f"{what} has no symmetric quarter (geometry."
+                       "quarter); allowed for shape = 'square' or 'square_annulus'")
+        elif quarter and not quartered:
+            r.fail("quarter", quarter, "the file describes the whole shape (geometry.quarter "
+                   "is not true): the conditions on the quarter's cuts are not in it")
+        elif not quarter and quartered:
+            if whole is _NOTHING:
+                r.fail("quarter", quarter, "the file gives the quarter's conditions only; the "
+                       "whole shape needs a [whole] table (its boundary, initial, pins and "
+                       "outputs)")
+            g["quarter"] = False
+            data.update(whole)  # each table given replaces the quarter's of that name
+    if isinstance(g, dict):
+        data["geometry"] = g
 
 
 def _outputs(r, outputs, dim, timing, end_time) -> dict:
@@ -535,7 +609,7 @@ def _assemble(p: dict) -> Case:
     else:
         check_instants(r.fail, "timing.output_tau", output_times, timing["end_time"])
     solver = p["solver"]
-    return build_case(
+    case = build_case(
         mesh=mesh, material=material, physics=physics, end_time=timing["end_time"],
         dt=timing["dt"], temperature=boundary["temperature"],
         convection=boundary["convection"], heat_flux=boundary["heat_flux"],
@@ -547,6 +621,9 @@ def _assemble(p: dict) -> Case:
         vtk_times=p["outputs"]["vtk_times"], slices=p["outputs"]["slices"],
         extra={"scene_file": str(path.resolve())},
         where=lambda message: f"{path.name}: {message}")
+    if solver["history_energy"] is not None:  # (checked in _solver)
+        case.scene = dataclasses.replace(case.scene, history_energy=solver["history_energy"])
+    return case
 
 
 def _physics(r, value):
@@ -696,6 +773,15 @@ def _cad_mesh(r, path: Path, maxh, local, curve_order):
     return mesh
 
 
+def material_parameters(material: Material | None = None) -> list[str]:
+    """The names a ``[material]`` table (and ``overrides``) may set: every field of the
+    thermal, freezing, elastic and damage parameters (of ``material``, default the
+    representative cases'), sorted."""
+    base = representative_cases() if material is None else material
+    return sorted({f for g in ("thermal", "freezing", "elastic", "damage")
+                   for f in type(getattr(base, g)).__dataclass_fields__})
+
+
 def _material(r, m, overrides) -> Material:
     if not isinstance(m, dict):
         r.fail("material", m, "must be a table: preset = ..., then parameter = value")
@@ -707,9 +793,7 @@ def _material(r, m, overrides) -> Material:
     values = {k: v for k, v in m.items() if k != "preset"}
     values.update(overrides or {})
     base = PRESETS[preset]()
-    valid = sorted({f for g in ("thermal", "freezing", "elastic", "damage")
-                    for f in type(getattr(base, g)).__dataclass_fields__})
-    r.keys(values, valid, "material")
+    r.keys(values, material_parameters(base), "material")
     if preset in CASE_MATERIAL or preset == "representative_cases":
         try:  # (representative_cases keeps the table's K = 10^3 mu when mu alone is given)
             return representative_cases(**{**CASE_MATERIAL.get(preset, {}), **values})
@@ -852,16 +936,26 @@ def _initial(r, ini, known, has_outline):
     return out
 
 
-def _timing(r, t, end_time, dt):
+def _timing(r, t, end_time, dt, material):
     if t is _NOTHING:
         r.fail("timing", _NOTHING, "missing; give [timing] with end_time")
     r.keys(t, _TIMING, "timing")
-    end = r.number(t, "end_time", "timing", required=True, low=0, low_open=True)
+    if "end_tau" in t:  # in units of t_R = C_v L^2 / K_R: it follows the material
+        if "end_time" in t:
+            r.fail("timing", {"end_time": t["end_time"], "end_tau": t["end_tau"]},
+                   "give end_time [s] or end_tau (in units of the reference time), not both")
+        tau = r.number(t, "end_tau", "timing", low=0, low_open=True)
+        if "reference_length" not in t:
+            r.fail("timing.end_tau", tau, "needs timing.reference_length (t_R = C_v L^2 / K_R)")
+        length = r.number(t, "reference_length", "timing", low=0, low_open=True)
+        end = tau * material.thermal.reference_time(length)
+    else:
+        end = r.number(t, "end_time", "timing", required=True, low=0, low_open=True)
     end = float(end if end_time is None else end_time)
     step = r.number(t, "dt", "timing", default=min(0.25, end), low=0, low_open=True)
     step = float(step if dt is None else dt)
-    if end_time is not None and dt is None:  # a shorter run: its steps at most its length
-        step = min(step, end)
+    if dt is None and (end_time is not None or "end_tau" in t):
+        step = min(step, end)  # a shorter run (or one of the material's length): its steps
     if step > end:
         r.fail("timing.dt", step, f"must not exceed end_time = {end:g}")
     if "output_times" in t and "output_tau" in t:
@@ -893,7 +987,10 @@ def _solver(r, s):
     recipe = s.get("recipe", "cases")
     if recipe not in RECIPES:
         r.fail("solver.recipe", recipe, f"allowed: {', '.join(RECIPES)}")
-    return {"recipe": recipe,
+    history = s.get("history_energy")
+    if history is not None and history not in HISTORY_ENERGIES:
+        r.fail("solver.history_energy", history, f"allowed: {', '.join(HISTORY_ENERGIES)}")
+    return {"recipe": recipe, "history_energy": history,
             "substep": r.number(s, "substep", "solver", low=0, low_open=True),
             "damage_increment": r.number(s, "damage_increment", "solver", low=0,
                                          low_open=True)}
