@@ -60,6 +60,7 @@ __all__ = [
     "CHECKPOINT_FOLDER",
     "RUN_FILES",
     "RUN_FOLDERS",
+    "BUILDER_ONLY",
     "RunInterrupted",
     "make_case",
     "run_case",
@@ -102,61 +103,97 @@ class RunInterrupted(RuntimeError):
             f"run_case(case, {str(self.out)!r}, resume=True)")
 
 
+#: builder options of a case that its shipped scene file cannot express: these cases are
+#: built by their builder in ``ngcryo.cases`` (case1/case2's boundary_temperature, a number
+#: or a callable of time; case3's freeze-thaw period and T_m, which set the protocol's
+#: tables, in the file for P = 8.55 s and T_m = 273 K)
+BUILDER_ONLY = {"case1": ("boundary_temperature",), "case2": ("boundary_temperature",),
+                "case3": ("period", "T_m")}
+
+
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
               substep=None, damage_increment=None, refine: int = 0,
               history_energy: str | None = None, grading: float | None = None,
               quarter: bool | None = None) -> Case:
-    """Build ``case1`` ... ``case4`` with optional size, step, end time, parameters and time
-    resolution (``substep``, ``damage_increment``: :func:`ngcryo.cases.with_time_resolution`).
+    """Build ``case1`` ... ``case4`` from its shipped scene file (``ngcryo/scenes/<name>.toml``,
+    :func:`ngcryo.scene_file.load_scene`) with optional size, step, end time, parameters and
+    time resolution (``substep``, ``damage_increment``:
+    :func:`ngcryo.cases.with_time_resolution`). The Case is the one of its builder
+    (:func:`ngcryo.cases.case1` ...) with the same options (``tests/test_scene_file.py``).
 
-    ``refine = K`` splits every cell K times (h / 2^K, grading kept) and halves the two step
-    controls K times with it: the largest (T, phi) substep and the damage increment per
-    step (the given ones, or the case's defaults), so that space and time are refined
-    together (``ngcryo converge``). ``grading``: case1/case2's cells graded towards the
-    edges (``ngcryo.geometry.edge_grading``; None keeps the uniform default).
-    ``history_energy``: ``Scene.history_energy`` (None keeps
-    the default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
-    ``quarter``: True runs case1 or case2 on its symmetric quarter, False on the whole
-    square (:func:`ngcryo.cases.case1`, :func:`ngcryo.cases.case2`); None keeps the
-    builder's default."""
+    ``mesh_size``: the builder's size, ``geometry.n`` (case1/case2: cells per side of the
+    whole square) or ``geometry.maxh`` [m] (case3/case4). ``overrides``: material
+    parameters (``--set``); the builder options the file cannot express
+    (:data:`BUILDER_ONLY`, e.g. case3's ``period``) are passed to the builder, which then
+    makes the case, as does a registered case without a shipped file.
+    ``refine = K`` splits every cell K times (h / 2^K, grading kept: ``geometry.refine``)
+    and halves the two step controls K times with it: the largest (T, phi) substep and the
+    damage increment per step (the given ones, or the case's defaults), so that space and
+    time are refined together (``ngcryo converge``). ``grading``: case1/case2's cells
+    graded towards the edges (``geometry.grading``, ``ngcryo.geometry.edge_grading``; None
+    keeps the file's). ``history_energy``: ``Scene.history_energy`` (None keeps the
+    default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
+    ``quarter``: True runs case1, case2 or case3 on its symmetric quarter, False on the
+    whole sample (the file's ``[whole]`` tables); None keeps the file's (the quarter)."""
     if name not in REGISTRY:
         raise ValueError(f"case {name!r}: allowed {sorted(REGISTRY)}")
     spec = REGISTRY[name]
     if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 6:
         raise ValueError(f"refine = {refine!r}: must be an int in [0, 6] (cells split "
                          "2^refine times per direction)")
-    kw = dict(overrides or {})
-    if refine:
-        kw["refine"] = refine
-    if grading is not None:
-        if not spec.accepts("grading"):
-            graded = [n for n, sp in REGISTRY.items() if sp.accepts("grading")]
-            raise ValueError(f"grading = {grading!r}: only {' and '.join(graded)} have a "
-                             f"graded mesh, not {name}")
-        kw["grading"] = grading
-    if quarter is not None:
-        if quarter and not spec.accepts("quarter"):
+    if grading is not None and not spec.accepts("grading"):
+        graded = [n for n, sp in REGISTRY.items() if sp.accepts("grading")]
+        raise ValueError(f"grading = {grading!r}: only {' and '.join(graded)} have a "
+                         f"graded mesh, not {name}")
+    if quarter is not None and not spec.accepts("quarter"):
+        if quarter:
             symmetric = [n for n, sp in REGISTRY.items() if sp.accepts("quarter")]
             raise ValueError(f"quarter = {quarter!r}: only {', '.join(symmetric)} have a "
                              f"symmetric quarter, not {name}")
-        if spec.accepts("quarter"):
-            kw["quarter"] = bool(quarter)
-    if mesh_size is not None:
-        kw[spec.size_parameter] = mesh_size
-    if dt is not None:
-        kw["dt"] = dt
-    if end_time is not None:
-        kw["end_time"] = end_time
-    case = with_time_resolution(spec.build(**kw), substep, damage_increment)
-    if history_energy is not None:
-        case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
-        case.scene.validate()
+        quarter = None  # the whole sample is the only one
+    options = dict(mesh_size=mesh_size, dt=dt, end_time=end_time, overrides=overrides,
+                   refine=refine or None, grading=grading, quarter=quarter)
+    from .scene_file import material_parameters, shipped_scenes
+
+    path = shipped_scenes().get(name)
+    builder_only = set(overrides or {}) - set(material_parameters())
+    if path is None or builder_only or set(overrides or {}) & set(BUILDER_ONLY.get(name, ())):
+        case = _build_from_registry(name, **options)
+        if history_energy is not None:
+            case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
+            case.scene.validate()
+    else:
+        from .scene_file import load_scene
+
+        case = load_scene(path, history_energy=history_energy, **options)
+    case = with_time_resolution(case, substep, damage_increment)
     if refine:
         scale = 0.5 ** refine
         scene = case.scene
         with_time_resolution(case, substep=scene.substep * scale,
                              damage_increment=scene.time_step.target_change["d"] * scale)
     return case
+
+
+def _build_from_registry(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
+                         refine: int = 0, grading=None, quarter=None) -> Case:
+    """The case of its builder (``REGISTRY[name].build``) with :func:`make_case`'s mesh,
+    time and builder options (checked there), before the time resolution."""
+    spec = REGISTRY[name]
+    kw = dict(overrides or {})
+    if refine:
+        kw["refine"] = refine
+    if grading is not None:
+        kw["grading"] = grading
+    if quarter is not None:
+        kw["quarter"] = bool(quarter)
+    if mesh_size is not None:
+        kw[spec.size_parameter] = mesh_size
+    if dt is not None:
+        kw["dt"] = dt
+    if end_time is not None:
+        kw["end_time"] = end_time
+    return spec.build(**kw)
 
 
 #: version of the ``provenance`` entry of summary.json

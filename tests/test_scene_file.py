@@ -13,7 +13,7 @@ import ngcryo as nc
 import ngcryo.scene_file as sf
 from ngcryo import cases
 from ngcryo.cases import PiecewiseLinear, case1
-from ngcryo.geometry import square_mesh
+from ngcryo.geometry import refine_uniformly, square_mesh
 from ngcryo.scene_file import load_scene, shipped_scenes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,11 +29,11 @@ def _values(cf, mesh):
     return np.asarray(cf(mesh(*allp.T)) if not isinstance(cf, float) else [cf]).ravel()
 
 
-@pytest.mark.parametrize("name", ["case1", "case2", "case3", "case4"])
-def test_case_file_is_the_case(name):
+def _assert_same_case(a, b):
     """Every field of the Scene, the mesh's vertices and elements, and the initial fields
-    at every vertex and cell centre are those of the case's builder at its defaults."""
-    a, b = load_scene(shipped_scenes()[name]), getattr(cases, name)()
+    at every vertex and cell centre of Case ``a`` are those of ``b``; so are its line,
+    instants (``b``'s up to the end time: a shortened run drops the later ones), reference
+    time, probe and description."""
     for f in dataclasses.fields(a.scene):
         if f.name not in ("mesh", "initial"):
             assert getattr(a.scene, f.name) == getattr(b.scene, f.name), f.name
@@ -46,8 +46,67 @@ def test_case_file_is_the_case(name):
     assert a.scene.initial["T"] == b.scene.initial["T"]
     assert np.array_equal(_values(a.scene.initial["phi"], ma),
                           _values(b.scene.initial["phi"], mb))
+    reached = tuple(t for t in b.instants if t <= b.scene.end_time)
     assert (a.name, a.line, a.instants, a.t_R, a.probe, a.description) == (
-        b.name, b.line, b.instants, b.t_R, b.probe, b.description)
+        b.name, b.line, reached, b.t_R, b.probe, b.description)
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "case3", "case4"])
+def test_case_file_is_the_case(name):
+    """The shipped file is the case's builder at its defaults."""
+    _assert_same_case(load_scene(shipped_scenes()[name]), getattr(cases, name)())
+
+
+def _builder_case(monkeypatch, name, options):
+    """``make_case`` by the case's builder (no shipped file to read)."""
+    from ngcryo.case_runner import make_case
+
+    with monkeypatch.context() as m:
+        m.setattr(sf, "shipped_scenes", dict)
+        case = make_case(name, **options)
+    assert "scene_file" not in case.extra
+    return case
+
+
+#: make_case options of every kind, per case, at small meshes (mesh_size: n of the whole
+#: square, or maxh [m])
+MAKE_CASE_OPTIONS = [
+    ("case1", dict(mesh_size=16, end_time=1.0)),
+    ("case1", dict(mesh_size=8, end_time=1.0, refine=1)),
+    ("case1", dict(mesh_size=16, end_time=1.0, grading=0.0, quarter=False)),
+    ("case1", dict(mesh_size=16, end_time=1.0, quarter=True, dt=0.1, substep=0.02,
+                   damage_increment=0.01, history_energy="displacement")),
+    ("case1", dict(mesh_size=8, overrides={"G_c": 2.0, "T_m": 270.0})),
+    ("case2", dict(mesh_size=16, end_time=1.0, grading=0.5, quarter=False)),
+    ("case2", dict(mesh_size=8, end_time=1.0, refine=1, history_energy="pressure")),
+    ("case3", dict(mesh_size=1e-3, end_time=1.0)),
+    ("case3", dict(mesh_size=1e-3, end_time=1.0, quarter=False, overrides={"G_c": 2.0})),
+    ("case3", dict(mesh_size=2e-3, refine=1, quarter=True, substep=0.01)),
+    ("case4", dict(mesh_size=2e-3, end_time=0.5, refine=1, quarter=False)),
+    ("case4", dict(mesh_size=2e-3, overrides={"K_R": 1.25}, damage_increment=0.02)),
+]
+
+
+@pytest.mark.parametrize("name, options", MAKE_CASE_OPTIONS,
+                         ids=[f"{n}-{'-'.join(o)}" for n, o in MAKE_CASE_OPTIONS])
+def test_make_case_reads_the_file_and_gives_the_builders_case(monkeypatch, name, options):
+    """``make_case`` builds a registered case from its shipped scene file; with every kind
+    of option (mesh size, refine, grading, quarter, end time, dt, substep, damage
+    increment, material overrides, history energy) the Case is its builder's."""
+    from ngcryo.case_runner import make_case
+
+    new = make_case(name, **options)
+    assert new.extra["scene_file"] == str(shipped_scenes()[name].resolve())
+    _assert_same_case(new, _builder_case(monkeypatch, name, options))
+
+
+def test_options_the_file_cannot_express_go_to_the_builder():
+    """case3's period (its protocol's tables) is the builder's: the same Case as before."""
+    from ngcryo.case_runner import make_case
+
+    case = make_case("case3", 2e-3, overrides={"period": 4.0})
+    assert "scene_file" not in case.extra
+    _assert_same_case(case, cases.case3(maxh=2e-3, period=4.0))
 
 
 def test_case1_file_runs_as_case1(tmp_path):
@@ -64,6 +123,27 @@ def test_case1_file_runs_as_case1(tmp_path):
         runs.append((sim.step_count, d))
     assert runs[0] == runs[1]
     assert runs[0][0] >= 2
+
+
+def _run(case):
+    """Step count and max d after every step."""
+    sim = nc.Simulation(case.scene)
+    d = [float(np.max(sim.store.gf["d"].vec.FV().NumPy())) for _ in sim.steps()]
+    return sim.step_count, d
+
+
+@pytest.mark.parametrize("name, options", [
+    ("case2", dict(mesh_size=8, end_time=0.5, quarter=False, grading=0.0)),
+    ("case3", dict(mesh_size=2e-3, end_time=0.5)),
+    ("case4", dict(mesh_size=2e-3, end_time=0.2)),
+], ids=["case2-whole", "case3", "case4"])
+def test_make_case_runs_as_the_builder(monkeypatch, name, options):
+    """At the smallest meshes the file's case (make_case) and the builder's take the same
+    steps to the same max d, bit for bit."""
+    from ngcryo.case_runner import make_case
+
+    new, old = _run(make_case(name, **options)), _run(_builder_case(monkeypatch, name, options))
+    assert new == old and new[0] >= 2
 
 
 GOOD = """
@@ -132,6 +212,67 @@ def test_bad_input_names_the_entry(tmp_path, monkeypatch, text, needles):
     for needle in needles:
         assert needle in msg, msg
     assert not built
+
+
+QUARTER = GOOD.replace("n = 2", "n = 2\nquarter = true")
+#: load_scene options the file cannot take (a scene text, or a shipped scene's name), and
+#: what the one-line message must contain
+BAD_OPTIONS = [
+    ("case3", dict(grading=0.5), ["case3.toml: grading = 0.5", "square_annulus has no "
+                                  "geometry.grading", "shape = 'square'"]),
+    ("case4", dict(quarter=True), ["case4.toml: quarter = True", "kidney has no symmetric "
+                                   "quarter", "'square_annulus'"]),
+    (GOOD, dict(quarter=True), ["quarter = True", "describes the whole shape"]),
+    (QUARTER, dict(quarter=False), ["quarter = False", "needs a [whole] table"]),
+    (GOOD, dict(quarter="no"), ["quarter = 'no'", "True or False"]),
+    (GOOD, dict(refine=-1), ["refine = -1", "int >= 0"]),
+    (GOOD, dict(refine=True), ["refine = True", "int >= 0"]),
+    (GOOD, dict(grading=-1.0), ["geometry.grading = -1.0", ">= 0"]),
+    (GOOD, dict(history_energy="energy"), ["solver.history_energy = 'energy'",
+                                           "allowed: pressure, displacement"]),
+    (GOOD + "[whole.outputs]\nline = [[0, 0], [0.01, 0]]\n", {},
+     ["whole", "only in a file of a symmetric quarter"]),
+    (QUARTER + "[whole.material]\nG_c = 1.0\n", dict(quarter=False),
+     ["whole.material", "allowed: boundary, initial, pins, outputs"]),
+    (GOOD.replace("end_time = 1.0", "end_tau = 0.1"), {},
+     ["timing.end_tau = 0.1", "needs timing.reference_length"]),
+    (GOOD.replace("end_time = 1.0", "end_time = 1.0\nend_tau = 0.1"), {},
+     ["timing", "end_time [s] or end_tau"]),
+]
+
+
+@pytest.mark.parametrize("scene, options, needles", BAD_OPTIONS,
+                         ids=[n[0] for _, _, n in BAD_OPTIONS])
+def test_bad_options_name_the_option(tmp_path, monkeypatch, scene, options, needles):
+    """A run option the file has no entry for, or a bad value: one line naming it, its
+    value and what is allowed, before any mesh is built."""
+    built = []
+    for shape, build in list(sf._BUILDERS.items()):
+        monkeypatch.setitem(sf._BUILDERS, shape,
+                            lambda build=build, **kw: built.append(kw) or build(**kw))
+    path = shipped_scenes()[scene] if scene in shipped_scenes() else _write(tmp_path, scene)
+    with pytest.raises(ValueError) as err:
+        load_scene(path, **options)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{path.name}: "), msg
+    for needle in needles:
+        assert needle in msg, msg
+    assert not built
+
+
+def test_geometry_options_of_a_scene_file(tmp_path):
+    """refine splits every cell, grading replaces the file's, end_tau is in units of t_R
+    (and follows the material), history_energy reaches the Scene."""
+    base = load_scene(_write(tmp_path, GOOD, "a.toml")).scene
+    fine = load_scene(_write(tmp_path, GOOD, "a.toml"), refine=2, grading=1.0,
+                      history_energy="displacement").scene
+    assert fine.mesh.ne == 16 * base.mesh.ne and fine.history_energy == "displacement"
+    graded = refine_uniformly(square_mesh(0.01, n=2, grading=1.0), 2)
+    assert np.array_equal([v.point for v in fine.mesh.vertices],
+                          [v.point for v in graded.vertices])
+    text = GOOD.replace("end_time = 1.0", "end_tau = 0.01\nreference_length = 0.01")
+    case = load_scene(_write(tmp_path, text, "b.toml"), overrides={"K_R": 2.0})
+    assert case.scene.end_time == 0.01 * case.t_R and case.t_R == pytest.approx(85.5)
 
 
 def test_unknown_boundary_of_a_gmsh_mesh(tmp_path):
