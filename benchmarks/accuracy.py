@@ -80,8 +80,11 @@ TIME_SPLIT_GRID = [(1.0, 1.0, 1), (0.5, 1.0, 1), (1.0, 0.5, 1), (1.0, 1.0, 4)]
 #: the damage increment alone on Case I's default mesh (graded quarter of 128²), one grid
 #: per factor so that two can run side by side: grid name -> increment factor
 INCREMENT_GRIDS = {"increment-half": 0.5, "increment-quarter": 0.25}
+#: the largest mechanics/damage step (the case's dt, 0.25 s for Case I) times the factor,
+#: the substep cap and the damage increment kept: grid name -> (cells per side, factors)
+STEP_GRIDS = {"step": (64, (1.0, 0.5, 0.25, 0.125)), "step-128": (128, (0.5, 0.25))}
 #: the grids whose runs vary the time controls, outside the mesh sequences
-SIDE_GRIDS = ("time-split", "increment")
+SIDE_GRIDS = ("time-split", "increment", "step")
 #: the reference's time error: (variant, cells per side, end time, step-control factor)
 REFERENCE_TIME_GRID = [("pressure, graded, quarter", 128, 34.2, f) for f in (0.5, 0.25)]
 
@@ -160,10 +163,11 @@ def _key(variant: str, n: int, end: float) -> str:
 
 
 def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
-          split: tuple = (1.0, 1.0, 1)) -> dict:
+          split: tuple = (1.0, 1.0, 1), dt_factor: float = 1.0) -> dict:
     """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
     ``time_factor`` scales the substep cap and the damage increment; ``split`` = (substep
-    factor, damage-increment factor, history samples per substep) changes them one by one."""
+    factor, damage-increment factor, history samples per substep) changes them one by one;
+    ``dt_factor`` scales the largest mechanics/damage step (the case's dt)."""
     from ngsolve import VERTEX, NodeId, TaskManager
 
     from ngcryo import Simulation
@@ -185,6 +189,9 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
                      quarter=variant.endswith("quarter"), **overrides)
     else:
         build = case2 if variant.startswith("case2") else case1
+        if dt_factor != 1.0:  # the case's own largest step, read off a 2 x 2 build
+            kw["dt"] = build(n=2, end_time=end, grading=0.0,
+                             quarter=False).scene.dt * dt_factor
         case = build(n=n, end_time=end, quarter=variant.endswith("quarter"), **kw)
     case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
     if time_factor != 1.0:
@@ -219,6 +226,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
     return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
             "history_order": history_order, "overrides": overrides, "split": list(split),
+            "dt_factor": dt_factor, "dt": case.scene.dt,
             "cells": int(sim.mesh.ne),
             "steps": sim.step_count, "wall": wall, "cpu": cpu, "d_max": series[-1][1],
             "where": where, "series": series, "crack_energy": gamma}
@@ -264,6 +272,13 @@ def diagnose(grid: str, out: Path) -> None:
         _run_missing(folder / f"increment_n128_t34.2_i{split[1]:g}.json", "increment",
                      f"increment x{split[1]:g} n=128", "pressure, graded, quarter", 128,
                      34.2, split=split)
+        return
+    if grid in STEP_GRIDS:
+        n, factors = STEP_GRIDS[grid]
+        for f in factors:
+            _run_missing(folder / f"step_n{n}_t34.2_f{f:g}.json", "step",
+                         f"step x{f:g} n={n}", "pressure, graded, quarter", n, 34.2,
+                         dt_factor=f)
         return
     if grid == "reference-time":
         for variant, n, end, f in REFERENCE_TIME_GRID:
@@ -582,6 +597,56 @@ def report_time_split(out: Path) -> str:
     return "\n".join(lines)
 
 
+def report_step(out: Path) -> str:
+    """The step grids (``STEP_GRIDS``): per mesh, max d and Gamma at the end against the
+    largest mechanics/damage step, their observed order in dt and each step's error against
+    the Richardson limit of the three shortest (against the shortest, marked *, where those
+    are not asymptotic). The factor-1 run of a mesh is its default-step record."""
+    from ngcryo.convergence import richardson
+
+    stored = _stored(out)
+    blocks = []
+    for grid, (n, factors) in STEP_GRIDS.items():
+        runs = {r["dt_factor"]: r for r in stored if r.get("grid") == "step" and r["n"] == n}
+        if 1.0 not in runs:  # the mesh's default-step record
+            base = [r for r in stored if r["variant"] == "pressure, graded, quarter"
+                    and r["n"] == n and r["end_time"] == 34.2 and "crack_energy" in r
+                    and r.get("time_factor", 1.0) == 1.0 and r.get("grid") not in SIDE_GRIDS]
+            if base:
+                runs[1.0] = base[0]
+        if len(runs) < 2:
+            continue
+        order = sorted(runs, reverse=True)
+        quantities = {"max d": lambda r: r["d_max"], "Gamma": lambda r: r["crack_energy"][-1]}
+        est = {q: richardson([get(runs[f]) for f in order[-3:]], sizes=order[-3:])
+               for q, get in quantities.items()} if len(order) >= 3 else {}
+        lines = [f"\n**Case I on the quarter of graded {n}², to t = 34.2 s, against the "
+                 "largest mechanics/damage step** (substep cap 0.04 s and damage increment "
+                 "0.005 kept)\n",
+                 "| largest step [s] | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+                 "|---|---|---|---|---|---|---|"]
+        for f in order:
+            r, cells = runs[f], []
+            for q, get in quantities.items():
+                v, rr = get(r), est.get(q)
+                err = ""
+                if rr is not None:
+                    ref = rr["limit"] if rr["reliable"] else get(runs[order[-1]])
+                    err = f"{(v - ref) / ref:+.1%}" + ("" if rr["reliable"] else "*")
+                cells += [f"{v:.5g}", err]
+            lines.append(f"| {r.get('dt', 0.25 * f):g} | {r['steps']} | {r['cpu']:.0f} | "
+                         + " | ".join(cells) + " |")
+        for q, rr in est.items():
+            if rr["reliable"]:
+                lines.append(f"\n{q}: observed order {rr['order']:.2f} in the step (the three "
+                             f"shortest), limit {rr['limit']:.5g}.")
+            else:
+                lines.append(f"\n{q}: not asymptotic over the three shortest steps; * errors "
+                             "are against the shortest.")
+        blocks.append("\n".join(lines))
+    return "\n".join(blocks)
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -605,6 +670,7 @@ def main(argv=None) -> int:
     d.add_argument("--grid", default="short",
                    choices=("short", "full", "l", "beta", "fine", "reference", "reference2",
                             "reference3", "reference-time", "time-split", *INCREMENT_GRIDS,
+                            *STEP_GRIDS,
                             "time", "all"))
     d.add_argument("--out", default=str(HERE / "results"))
     d.add_argument("--threads", type=int, default=None,
@@ -632,7 +698,7 @@ def main(argv=None) -> int:
         parts = {"mesh": report(out), "time": report_time(out), "converge": report_converge(out),
                  "reference": report_reference(out),
                  "reference-time": report_reference_time(out),
-                 "time-split": report_time_split(out),
+                 "time-split": report_time_split(out), "step": report_step(out),
                  **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
                     for v, spec in SEQUENCES.items()}}
         if args.write:
