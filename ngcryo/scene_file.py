@@ -78,7 +78,7 @@ _INITIAL = ("T", "phi", "d", "seed")
 _SEED = SEED_KEYS
 _TIMING = ("end_time", "end_tau", "dt", "output_times", "output_tau", "reference_length")
 _OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times", "slices")
-_SOLVER = ("recipe", "substep", "damage_increment", "history_energy")
+_SOLVER = ("recipe", "substep", "damage_increment", "history_energy", "linear_solver")
 #: the values of ``solver.history_energy`` (``Scene.history_energy``)
 HISTORY_ENERGIES = ("pressure", "displacement")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
@@ -623,6 +623,7 @@ def _assemble(p: dict) -> Case:
         where=lambda message: f"{path.name}: {message}")
     if solver["history_energy"] is not None:  # (checked in _solver)
         case.scene = dataclasses.replace(case.scene, history_energy=solver["history_energy"])
+    case.scene = _with_linear_solvers(case.scene, solver["linear_solver"], r.fail)
     return case
 
 
@@ -982,6 +983,43 @@ def _timing(r, t, end_time, dt, material):
             "reference_length": length}
 
 
+def _linear_solver(r, table):
+    """``solver.linear_solver``: field -> a value of ``NewtonOptions.linear_solver`` for the
+    block that solves the field (``"direct"``, ``"gmres-jacobi"``, ``"cg-jacobi"``)."""
+    from .solvers.newton import LINEAR_SOLVERS
+
+    r.keys(table, PHYSICS, "solver.linear_solver")
+    for f, choice in table.items():
+        if choice not in LINEAR_SOLVERS:
+            r.fail(f"solver.linear_solver.{f}", choice,
+                   f"allowed: {', '.join(LINEAR_SOLVERS)}")
+        if choice == "cg-jacobi" and f not in ("mechanics", "damage"):
+            r.fail(f"solver.linear_solver.{f}", choice, "cg-jacobi needs a symmetric "
+                   "tangent (mechanics, damage); use gmres-jacobi or direct")
+    return dict(table)
+
+
+def _with_linear_solvers(scene, table, fail):
+    """``scene`` with ``NewtonOptions.linear_solver`` per block from ``solver.linear_solver``
+    (in ``Scene.newton_by_field``, on top of the block's options so far)."""
+    if not table:
+        return scene
+    by_field = dict(scene.newton_by_field)
+    for group in scene.resolved_groups():
+        named = {f: table[f] for f in group if f in table}
+        if len(set(named.values())) > 1:
+            fail("solver.linear_solver", table, f"fields {list(named)} are solved in one "
+                 "block: give them one solver")
+        if named:
+            options = dataclasses.replace(scene.newton_options(group),
+                                          linear_solver=next(iter(named.values())))
+            by_field.update({f: options for f in group if f in by_field or f in named})
+    for f in table:
+        if f not in scene.physics:
+            fail(f"solver.linear_solver.{f}", table[f], "not an active field (physics)")
+    return dataclasses.replace(scene, newton_by_field=by_field)
+
+
 def _solver(r, s):
     r.keys(s, _SOLVER, "solver")
     recipe = s.get("recipe", "cases")
@@ -991,6 +1029,7 @@ def _solver(r, s):
     if history is not None and history not in HISTORY_ENERGIES:
         r.fail("solver.history_energy", history, f"allowed: {', '.join(HISTORY_ENERGIES)}")
     return {"recipe": recipe, "history_energy": history,
+            "linear_solver": _linear_solver(r, s.get("linear_solver", {})),
             "substep": r.number(s, "substep", "solver", low=0, low_open=True),
             "damage_increment": r.number(s, "damage_increment", "solver", low=0,
                                          low_open=True)}

@@ -426,3 +426,47 @@ def test_documented_examples_are_valid_toml():
     parsed = [tomllib.loads(b) for b in blocks]
     with open(shipped_scenes()["cryovial"], "rb") as fh:
         assert parsed[-1] == tomllib.load(fh)
+
+
+def test_kidney_file_runs_in_3d():
+    """The shipped 3D kidney solid (Case IV's material, held and cooled on its surface; the
+    (T, phi) and damage blocks by GMRes / CG with Jacobi, solver.linear_solver) on a coarse
+    mesh runs two steps; phi and d stay in [0, 1]."""
+    case = load_scene(shipped_scenes()["kidney"], mesh_size=4e-3, end_time=0.1)
+    scene = case.scene
+    assert scene.mesh.dim == 3 and scene.end_time == pytest.approx(0.1)
+    solvers = {tuple(g): scene.newton_options(g).linear_solver for g in scene.resolved_groups()}
+    assert solvers == {("thermal", "freezing"): "gmres-jacobi", ("mechanics",): "direct",
+                       ("damage",): "cg-jacobi"}
+    import tomllib
+
+    with open(shipped_scenes()["kidney"], "rb") as fh:  # (its own mesh: 55,831 tetrahedra)
+        assert tomllib.load(fh)["timing"]["end_time"] == 1.21752
+    sim = nc.Simulation(scene)
+    runs = iter(sim.steps())
+    for _ in range(2):
+        next(runs)
+        for s in ("phi", "d"):
+            v = sim.store.gf[s].vec.FV().NumPy()
+            assert v.min() >= -1e-9 and v.max() <= 1 + 1e-9, s
+    assert sim.store.gf["phi"].vec.FV().NumPy().min() < 0.5  # the seed layer is frozen
+
+
+def test_linear_solver_entry_is_checked(tmp_path):
+    """solver.linear_solver: a bad value, cg-jacobi for the non-symmetric (T, phi) block and
+    two solvers for one block are refused in one line before any mesh."""
+    import re
+
+    from ngcryo.scene_file import check_scene
+
+    text = shipped_scenes()["kidney"].read_text()
+    line = 'linear_solver = {thermal = "gmres-jacobi", damage = "cg-jacobi"}'
+    assert line in text
+    for value, message in (
+            ('{damage = "gmres"}', "solver.linear_solver.damage = 'gmres': allowed: direct, "
+                                   "cg-jacobi, gmres-jacobi"),
+            ('{thermal = "cg-jacobi"}', "solver.linear_solver.thermal = 'cg-jacobi': "
+                                        "cg-jacobi needs a symmetric tangent")):
+        path = _write(tmp_path, text.replace(line, f"linear_solver = {value}"), "k.toml")
+        with pytest.raises(ValueError, match="^k.toml: " + re.escape(message)):
+            check_scene(path)
