@@ -54,7 +54,9 @@ MAXITER = 300
 
 #: block name -> [(configuration label, kind, Krylov method, preconditioner)]; kind
 #: "direct": the block's own direct solver (``Block.inverse``, after its fallback, see
-#: ``newton.FALLBACK_SOLVERS``) or the named one of ``newton.DIRECT_SOLVERS``; "tangent": a
+#: ``newton.FALLBACK_SOLVERS``); "direct-named": the one of ``newton.DIRECT_SOLVERS`` named
+#: in the preconditioner's place, without fallback (mechanics: pardiso-symmetric, the 3D
+#: blocks' pardiso-matching with scaling and weighted matching, sparsecholesky); "tangent": a
 #: preconditioner registered on a copy of the block's form (``Preconditioner(a, type)``);
 #: "jacobi": the diagonal of the assembled tangent; "uu-block", "up-block": block-diagonal
 #: (u, p) (:func:`_block_preconditioner`) -- a preconditioner of the u-u tangent or of
@@ -69,6 +71,9 @@ CONFIGS = {
     ],
     "mechanics": [
         ("direct (ngcryo)", "direct", None, None),
+        ("direct: pardiso-symmetric", "direct-named", None, "pardiso-symmetric"),
+        ("direct: pardiso-matching", "direct-named", None, "pardiso-matching"),
+        ("direct: sparsecholesky", "direct-named", None, "sparsecholesky"),
         ("GMRes + Jacobi", "jacobi", "gmres", None),
         ("GMRes + bddc (u-p tangent)", "tangent", "gmres", "bddc"),
         ("MinRes + block (bddc of the u-u tangent, M_p)", "uu-block", "minres", "bddc"),
@@ -205,7 +210,7 @@ def measure_block(block, sim, w, repeats: int) -> list[dict]:
     state ``w`` (a copy of the block's vector at its solve's start)."""
     from ngsolve import Preconditioner, Projector
 
-    from ngcryo.solvers.newton import DIRECT_SOLVERS, _new_inverse
+    from ngcryo.solvers.newton import DIRECT_SOLVERS, UPDATABLE, _new_inverse
 
     free = np.array(list(block.freedofs), dtype=bool)
     a = _copy_form(block)
@@ -227,6 +232,7 @@ def measure_block(block, sim, w, repeats: int) -> list[dict]:
         row = {"block": block.name, "ndof": block.fes.ndof, "free": int(free.sum()),
                "config": label, "kind": kind, "method": method, "preconditioner": ptype,
                "assembly_s": assembly, "update_s": None, "factor_nnz": None}
+        solver = ptype if kind == "direct-named" else direct
         if kind == "direct":
             row["config"] = f"direct: {direct} (ngcryo" + (
                 f", after the fallback from {block.inverse})" if direct != block.inverse
@@ -239,9 +245,9 @@ def measure_block(block, sim, w, repeats: int) -> list[dict]:
                 op = keep = None
                 gc.collect()
                 rss0 = _rss_mb()
-                if kind == "direct":
+                if kind in ("direct", "direct-named"):
                     t0 = time.perf_counter()
-                    op = _new_inverse(mat, block.freedofs, direct)
+                    op = _new_inverse(mat, block.freedofs, solver)
                     setups.append(time.perf_counter() - t0)
                 elif kind == "jacobi":
                     t0 = time.perf_counter()
@@ -266,7 +272,7 @@ def measure_block(block, sim, w, repeats: int) -> list[dict]:
                     setups.append(seconds)
                 mems.append(_rss_mb() - rss0)
                 x[:] = 0.0
-                if kind == "direct":
+                if kind in ("direct", "direct-named"):
                     t0 = time.perf_counter()
                     x.data = op * b
                     solves.append(time.perf_counter() - t0)
@@ -278,19 +284,18 @@ def measure_block(block, sim, w, repeats: int) -> list[dict]:
                     solves.append(time.perf_counter() - t0)
                     its.append(solver.iterations)
                 res.append(_true_residual(mat, x, b, free, work))
-            if kind == "direct":
+            if kind in ("direct", "direct-named"):
                 t_up = []
                 for _ in range(repeats):
                     t0 = time.perf_counter()
-                    if hasattr(op, "Update") and direct in ("sparsecholesky", "pardiso",
-                                                            "pardiso-symmetric"):
+                    if hasattr(op, "Update") and solver in UPDATABLE:
                         op.Update()
                         t_up.append(time.perf_counter() - t0)
                 row["update_s"] = statistics.median(t_up) if t_up else None
                 params = getattr(op, "_params", None)
                 if params is not None:
                     row["factor_nnz"] = int(params[17])
-                row["solver"] = DIRECT_SOLVERS[direct][0]
+                row["solver"] = DIRECT_SOLVERS[solver][0]
             del op, keep
             row.update(setup_s=statistics.median(setups), solve_s=statistics.median(solves),
                        total_s=assembly + statistics.median(setups) + statistics.median(solves),
@@ -344,8 +349,13 @@ def measure(maxh: float, steps: int, repeats: int) -> tuple[list[dict], dict]:
 
 
 def converged(r: dict, tolerance: float = TOL, maxiter: int = MAXITER) -> bool:
-    """A row's solve reached the tolerance: a direct solve, or Krylov iterations below the
+    """A row's solve reached the tolerance: the block's direct solve, a named direct solve
+    that passes Newton's check (``newton.SOLVE_TOLERANCE``), or Krylov iterations below the
     cap with a true relative residual within 10x the tolerance."""
+    from ngcryo.solvers.newton import SOLVE_TOLERANCE
+
+    if r.get("setup_s") is not None and r["kind"] == "direct-named":
+        return r["residual"] <= SOLVE_TOLERANCE
     return r.get("setup_s") is not None and (r["kind"] == "direct" or (
         r["iterations"] < maxiter and r["residual"] <= 10 * tolerance))
 

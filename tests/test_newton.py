@@ -37,6 +37,7 @@ from ngcryo.solvers.newton import (
     _factorize,
     _norm_selectors,
     _norms,
+    matching_available,
     newton_solve,
 )
 
@@ -61,6 +62,8 @@ def test_update_refactorizes_the_reassembled_tangent(solver):
     symmetric = solver != "pardiso"
     if solver.startswith("pardiso") and available_inverse(False) != "pardiso":
         pytest.skip("MKL pardiso not loadable")
+    if solver == "pardiso-matching" and not matching_available():
+        pytest.skip("no NGSolve MKL pardiso wrapper")
     V, a = _nonlinear_form(symmetric)
     gf = GridFunction(V)
     cache: dict = {}
@@ -189,14 +192,18 @@ def _small_pressure_system(side: float):
     return a, gf, V.FreeDofs(), [slice(0, n_u), slice(n_u, V.ndof)], [side, mu]
 
 
-@pytest.mark.parametrize("solver", ["pardiso-symmetric", "sparsecholesky"])
+@pytest.mark.parametrize("solver", ["pardiso-symmetric", "pardiso-matching",
+                                    "sparsecholesky"])
 def test_newton_solves_a_millimetre_3d_pressure_system_in_one_step(solver, caplog):
     """A linear system is solved by one Newton step whatever the direct solver: a solver
     whose solve misses ``SOLVE_TOLERANCE`` (pardiso's symmetric-indefinite LDL^T perturbs the
     pressure pivots of a millimetre-size 3D u--p tangent: relative residual ~0.5) is
-    replaced by its exact fallback, and the run says so once."""
+    replaced by its exact fallback, and the run says so once; with scaling and weighted
+    matching (``pardiso-matching``, the 3D blocks' solver) pardiso needs no fallback."""
     if solver.startswith("pardiso") and available_inverse(False) != "pardiso":
         pytest.skip("MKL pardiso not loadable")
+    if solver == "pardiso-matching" and not matching_available():
+        pytest.skip("no NGSolve MKL pardiso wrapper")
     a, gf, free, ranges, scales = _small_pressure_system(2e-3)
     opts = NewtonOptions(rtol=1e-10, xtol=1e-12)
     cache: dict = {}
@@ -300,3 +307,14 @@ def test_substep_predictor_is_exact_for_polynomials_of_its_order(order):
             assert errors["T"] < 1e-10 and errors["phi"] < 1e-13, (degree, errors)
         else:
             assert errors["T"] == pytest.approx(7.0 * h * (h + 0.02), rel=1e-9)
+
+
+def test_symmetric_blocks_on_3d_meshes_take_pardiso_with_matching():
+    """A symmetric block's direct solver: pardiso-symmetric in 2D (unchanged), pardiso with
+    scaling and weighted matching in 3D, where the perturbed pivots of the u--p tangent
+    would make every solve miss SOLVE_TOLERANCE."""
+    if available_inverse(False) != "pardiso" or not matching_available():
+        pytest.skip("MKL pardiso or NGSolve's wrapper not available")
+    assert available_inverse(True) == available_inverse(True, 2) == "pardiso-symmetric"
+    assert available_inverse(True, 3) == "pardiso-matching"
+    assert available_inverse(False, 3) == "pardiso"

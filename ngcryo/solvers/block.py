@@ -17,17 +17,19 @@ from ngsolve import BilinearForm, CoefficientFunction, FESpace, GridFunction, Va
 from ..compiling import compiled
 from ..physics.base import Context
 from ..store import FieldStore
-from .newton import NewtonOptions, NewtonReport, newton_solve
+from .newton import NewtonOptions, NewtonReport, matching_available, newton_solve
 
 __all__ = ["Block", "DirichletBC", "available_inverse"]
 
 _PARDISO = None
 
 
-def available_inverse(symmetric: bool) -> str:
+def available_inverse(symmetric: bool, dim: int = 2) -> str:
     """Direct solver for a block (a key of ``newton.DIRECT_SOLVERS``): pardiso when MKL is
-    loadable (``pardiso-symmetric`` for a symmetric form), else sparsecholesky (symmetric)
-    or umfpack."""
+    loadable (``pardiso-symmetric`` for a symmetric form; on a 3D mesh (``dim`` 3)
+    ``pardiso-matching``, whose scaling and weighted matching keep the 3D u--p tangent's
+    pivots unperturbed, where NGSolve's MKL wrapper allows it), else sparsecholesky
+    (symmetric) or umfpack."""
     global _PARDISO
     if _PARDISO is None:
         try:
@@ -44,6 +46,8 @@ def available_inverse(symmetric: bool) -> str:
             # without Inverse(..., flags=): DIRECT_SOLVERS' flags could not be passed
             _PARDISO = False
     if symmetric:
+        if _PARDISO and dim == 3 and matching_available():
+            return "pardiso-matching"
         return "pardiso-symmetric" if _PARDISO else "sparsecholesky"
     return "pardiso" if _PARDISO else "umfpack"
 
@@ -101,7 +105,7 @@ class Block:
             for f, (state, old) in zip(self.fields, states):
                 self.a += _integrals(f.residual_terms(state, tests, old, ctx), compile)
         # the linear solver of the tangent systems (NewtonOptions.linear_solver)
-        self.inverse = available_inverse(self.symmetric)
+        self.inverse = available_inverse(self.symmetric, ctx.mesh.dim)
         choice = self.options.linear_solver
         if choice == "cg-jacobi" and not self.symmetric:
             raise ValueError(f"NewtonOptions.linear_solver = 'cg-jacobi' for block "

@@ -13,7 +13,9 @@ residual form); nothing here knows the physics. Conventions:
   otherwise with the solver of ``FALLBACK_SOLVERS``, kept for the block's later solves.
   Pardiso's symmetric-indefinite LDL^T perturbs the tiny pivots of the pressure rows of a
   millimetre-size 3D u--p tangent (p--p block ~h^3/K against ~mu h for u): its solutions
-  are wrong by 10-50 % and Newton crawls at a linear rate that no time step cures.
+  are wrong by 10-50 % and Newton crawls at a linear rate that no time step cures. With
+  MKL's scaling and symmetric weighted matching (``pardiso-matching``, the solver of a
+  symmetric block on a 3D mesh) it perturbs none and solves as exactly as sparsecholesky.
 * Convergence per symbol: ``|r_s| <= rtol |r_s^0|`` or ``max |du_s| <= xtol * scale_s``,
   where ``r_s^0`` is the largest residual of the symbol in this solve (usually the first) and ``scale_s`` the symbol's typical
   magnitude (T_m for temperature, 1 for phase fields, the body size for displacement).
@@ -40,7 +42,8 @@ log = logging.getLogger("ngcryo")
 #: symmetric-indefinite factorization of a 3D u--p tangent 0.2
 SOLVE_TOLERANCE = 1e-4
 #: direct solver -> the solver used instead when its solve misses SOLVE_TOLERANCE
-FALLBACK_SOLVERS = {"pardiso-symmetric": "sparsecholesky", "pardiso": "umfpack",
+FALLBACK_SOLVERS = {"pardiso-symmetric": "sparsecholesky",
+                    "pardiso-matching": "sparsecholesky", "pardiso": "umfpack",
                     "sparsecholesky": "umfpack", "cg-jacobi": "sparsecholesky",
                     "gmres-jacobi": "umfpack"}
 
@@ -379,7 +382,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
 #: place, keeping the ordering and symbolic analysis: sparsecholesky, and pardiso (NGSolve's
 #: MKL wrapper: numeric phase 22 only; 2.3x faster than a new inverse of the (T, phi)
 #: tangent at 100^2; tests/test_newton.py checks the refactorized solve)
-UPDATABLE = ("sparsecholesky", "pardiso", "pardiso-symmetric")
+UPDATABLE = ("sparsecholesky", "pardiso", "pardiso-symmetric", "pardiso-matching")
 
 #: NGSolve's name of each direct solver, and the flags of a new factorization. pardiso
 #: (NGSolve's MKL wrapper): nested dissection (METIS) instead of minimum degree, and no
@@ -390,13 +393,67 @@ UPDATABLE = ("sparsecholesky", "pardiso", "pardiso-symmetric")
 #: it as the whole matrix), symmetric-indefinite LDL^T with Bunch-Kaufman pivoting; against
 #: sparsecholesky on the mechanics tangent at 200^2 (362,003 dofs): Update 1.73 -> 0.94 s,
 #: solve 0.119 -> 0.087 s, first factorization 2.6 -> 3.3 s (benchmarks/RESULTS.md,
-#: "linear-solvers"); tests/test_newton.py checks the solves
+#: "linear-solvers"); tests/test_newton.py checks the solves. ``pardiso-matching``: the
+#: same symmetric-indefinite LDL^T with MKL's scaling and symmetric weighted matching
+#: (iparm[10] = iparm[12] = 1, MKL's setting for highly indefinite symmetric matrices;
+#: ``_pardiso_matching_class``). On the 3D kidney solid's u--p tangent (first solve of the
+#: first step, Case IV's data; 1 thread, medians of 3): at 2,020 tetrahedra (5,845 free
+#: dofs) pardiso-symmetric perturbs 304 pivots and leaves the relative residual 0.99 --
+#: iterative refinement (``refinement`` 4 or 16) and 100 GMRes iterations preconditioned
+#: by that factorization do not reduce it -- while the matched factorization perturbs none:
+#: residual 2.7e-7 (sparsecholesky 3e-7), factor 4 % larger; at 13,504 tetrahedra (47,815
+#: free dofs) residual 1.2e-6 (pardiso-symmetric 1.57, sparsecholesky 1.3e-6), first
+#: factorization 3.9 s, Update 2.5 s, solve 0.06 s against sparsecholesky's 11.2, 10.8,
+#: 0.19 s (pardiso non-symmetric on the full matrix: 6.3, 3.8, 0.04 s, twice the fill).
+#: The blocks of a 3D mesh take it for a symmetric tangent (``block.available_inverse``)
 DIRECT_SOLVERS = {
     "sparsecholesky": ("sparsecholesky", {}),
     "umfpack": ("umfpack", {}),
     "pardiso": ("pardiso", {"ordering": "metis", "refinement": 0}),
     "pardiso-symmetric": ("pardiso", {"ordering": "metis", "refinement": 0, "symmetric": 1}),
+    "pardiso-matching": ("ngcryo_pardiso_matching",
+                         {"ordering": "metis", "refinement": 0, "symmetric": 1}),
 }
+
+_MATCHING = None
+
+
+def matching_available() -> bool:
+    """Whether ``pardiso-matching`` can be used: NGSolve's Python MKL pardiso wrapper
+    (``ngsolve.solvers.mkl_pardiso``, the pip wheel's) has found MKL; registers
+    :class:`PardisoMatching` with NGSolve's ``Inverse`` on the first call."""
+    global _MATCHING
+    if _MATCHING is None:
+        try:
+            from ngsolve.la import RegisterInverseType
+            from ngsolve.solvers import mkl_pardiso
+
+            _MATCHING = mkl_pardiso._pardiso is not None
+            if _MATCHING:
+                RegisterInverseType(DIRECT_SOLVERS["pardiso-matching"][0],
+                                    _pardiso_matching_class(mkl_pardiso.MKLPardiso))
+        except (ImportError, AttributeError):  # an NGSolve without the Python wrapper
+            _MATCHING = False
+    return _MATCHING
+
+
+def _pardiso_matching_class(base):
+    """The inverse type of ``pardiso-matching``: a subclass of NGSolve's ``MKLPardiso``."""
+
+    class PardisoMatching(base):
+        """MKL pardiso (NGSolve's wrapper) with scaling and weighted matching also for a
+        symmetric matrix: the wrapper sets iparm[12] = 0 for symmetric matrix types in its
+        analysis; this sets iparm[10] = iparm[12] = 1 before the analysis phase (11, 12).
+        A refactorization in place (``Update()``, phase 22) reuses the matching and scaling
+        of the analysis."""
+
+        def _call_pardiso(self, phase):
+            if phase in (11, 12):
+                self._params[10] = 1
+                self._params[12] = 1
+            super()._call_pardiso(phase)
+
+    return PardisoMatching
 
 
 #: relative residual (in the Krylov method's own norm) and most iterations of an iterative
@@ -452,6 +509,9 @@ def as_flags(values: dict):
 def _new_inverse(mat, freedofs, inverse: str):
     if inverse in ITERATIVE_SOLVERS:
         return KrylovInverse(mat, freedofs, inverse)
+    if inverse == "pardiso-matching" and not matching_available():
+        raise ValueError("pardiso-matching needs NGSolve's MKL pardiso wrapper "
+                         "(ngsolve.solvers.mkl_pardiso) with MKL installed")
     name, flags = DIRECT_SOLVERS[inverse]
     if not flags:
         return mat.Inverse(freedofs, inverse=name)
