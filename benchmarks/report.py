@@ -35,6 +35,8 @@ Kinds:
   operation and its projection on a whole run;
 * ``solvers-3d`` (``python -m benchmarks.solvers_3d``): direct against Krylov solvers
   per block on the tangents of the 3D kidney solid, with the fitted exponents;
+* ``kidney-3d`` (``python -m benchmarks.kidney_3d``): whole runs of the shipped 3D kidney
+  scene against the mesh size (rendered by ``benchmarks.kidney_3d.render``);
 * tables of runs, one row each (:func:`render_runs`, columns in :data:`COLUMNS`):
   ``whole-runs`` (``python -m benchmarks.whole_runs``: whole runs at the paper's
   resolution), ``time-resolution`` (``python -m benchmarks.time_convergence ... --record
@@ -599,11 +601,18 @@ def render_runs(rec: dict) -> str:
         AFTER.get(rec["kind"], lambda r: "")(rec))
 
 
+def render_kidney_3d(rec: dict) -> str:
+    """Whole runs of the 3D kidney scene (:func:`benchmarks.kidney_3d.render`)."""
+    from .kidney_3d import render
+
+    return render(rec)
+
+
 RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gain,
              "linear-solvers": render_linear_solvers, "compile-modes": render_compile_modes,
              "case1-scaling": render_case1_scaling, "case4-memory": render_case4_memory,
              "case1-window": render_case1_window, "case1-cost": render_case1_cost,
-             "solvers-3d": render_solvers_3d,
+             "solvers-3d": render_solvers_3d, "kidney-3d": render_kidney_3d,
              **{kind: render_runs for kind in COLUMNS}}
 
 
