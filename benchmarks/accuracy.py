@@ -48,6 +48,8 @@ VARIANTS = {
     # Case III on its quarter (case3(quarter=True)); n: maxh = L_R / n, reached by splitting
     # the cells of the maxh = L_R / 40 mesh (refine), so the levels are nested
     "case3, quarter": ("pressure", 0.0, 0.0, 4),
+    # Case IV at maxh L_R / n (n = 40: its default mesh)
+    "case4": ("pressure", 0.0, 0.0, 4),
 }
 #: (variant, cells per side, end time [s]) of each grid
 GRIDS = {
@@ -83,8 +85,19 @@ INCREMENT_GRIDS = {"increment-half": 0.5, "increment-quarter": 0.25}
 #: the largest mechanics/damage step (the case's dt, 0.25 s for Case I) times the factor,
 #: the substep cap and the damage increment kept: grid name -> (cells per side, factors)
 STEP_GRIDS = {"step": (64, (1.0, 0.5, 0.25, 0.125)), "step-128": (128, (0.5, 0.25))}
+#: the front increment (largest change of phi per mechanics/damage step; None: no such
+#: limit) on each case's default mesh, and the Case I meshes at the cases' increment 0.2:
+#: grid name -> [(variant, cells per side, end time, front increment)]
+FRONT_GRIDS = {
+    "front": [("pressure, graded, quarter", 64, 34.2, f) for f in (None, 0.2, 0.1, 0.05)],
+    "front-128": [("pressure, graded, quarter", 128, 34.2, f) for f in (0.2, 0.1, 0.05)],
+    "front-case2": [("case2, graded, quarter", 128, 34.2, f) for f in (0.2, 0.1)],
+    "front-case3": [("case3, quarter", 80, 8.55, f) for f in (0.2, 0.1, 0.05)],
+    "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
+    "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],
+}
 #: the grids whose runs vary the time controls, outside the mesh sequences
-SIDE_GRIDS = ("time-split", "increment", "step")
+SIDE_GRIDS = ("time-split", "increment", "step", "front")
 #: the reference's time error: (variant, cells per side, end time, step-control factor)
 REFERENCE_TIME_GRID = [("pressure, graded, quarter", 128, 34.2, f) for f in (0.5, 0.25)]
 
@@ -163,11 +176,14 @@ def _key(variant: str, n: int, end: float) -> str:
 
 
 def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
-          split: tuple = (1.0, 1.0, 1), dt_factor: float = 1.0) -> dict:
+          split: tuple = (1.0, 1.0, 1), dt_factor: float = 1.0,
+          front_increment: float | None = None) -> dict:
     """One Case I run of ``variant`` on n x n cells to ``end``: max d per step, where it is.
     ``time_factor`` scales the substep cap and the damage increment; ``split`` = (substep
     factor, damage-increment factor, history samples per substep) changes them one by one;
-    ``dt_factor`` scales the largest mechanics/damage step (the case's dt)."""
+    ``dt_factor`` scales the largest mechanics/damage step (the case's dt);
+    ``front_increment``: the wanted largest change of phi per mechanics/damage step (None:
+    no such limit, the step controls the stored sequences were run with)."""
     from ngsolve import VERTEX, NodeId, TaskManager
 
     from ngcryo import Simulation
@@ -181,7 +197,11 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
     kw = {"grading": grading, **overrides}
     if ramp:
         kw["boundary_temperature"] = PiecewiseLinear((0.0, ramp), (273.0, T_COLD))
-    if variant.startswith("case3"):
+    if variant == "case4":
+        from ngcryo.cases import L_R, case4
+
+        case = case4(maxh=L_R / n, end_time=end, **overrides)
+    elif variant.startswith("case3"):
         from ngcryo.cases import L_R, case3
 
         level = int(round(np.log2(n / 40))) if n >= 40 else 0
@@ -194,6 +214,11 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
                              quarter=False).scene.dt * dt_factor
         case = build(n=n, end_time=end, quarter=variant.endswith("quarter"), **kw)
     case.scene = dataclasses.replace(case.scene, history_energy=history_energy)
+    targets = {k: v for k, v in case.scene.time_step.target_change.items() if k != "phi"}
+    if front_increment is not None:
+        targets["phi"] = float(front_increment)
+    case.scene = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+        case.scene.time_step, target_change=targets))
     if time_factor != 1.0:
         with_time_resolution(case, case.scene.substep * time_factor,
                              case.scene.time_step.target_change["d"] * time_factor)
@@ -226,7 +251,7 @@ def probe(variant: str, n: int, end: float, time_factor: float = 1.0,
     return {"variant": variant, "n": n, "end_time": end, "history_energy": history_energy,
             "grading": grading, "ramp": ramp, "time_factor": time_factor,
             "history_order": history_order, "overrides": overrides, "split": list(split),
-            "dt_factor": dt_factor, "dt": case.scene.dt,
+            "dt_factor": dt_factor, "dt": case.scene.dt, "front_increment": front_increment,
             "cells": int(sim.mesh.ne),
             "steps": sim.step_count, "wall": wall, "cpu": cpu, "d_max": series[-1][1],
             "where": where, "series": series, "crack_energy": gamma}
@@ -272,6 +297,12 @@ def diagnose(grid: str, out: Path) -> None:
         _run_missing(folder / f"increment_n128_t34.2_i{split[1]:g}.json", "increment",
                      f"increment x{split[1]:g} n=128", "pressure, graded, quarter", 128,
                      34.2, split=split)
+        return
+    if grid in FRONT_GRIDS:
+        for variant, n, end, f in FRONT_GRIDS[grid]:
+            _run_missing(folder / f"front_{_key(variant, n, end)}_phi{f}.json", "front",
+                         f"{variant} n={n} front increment {f}", variant, n, end,
+                         front_increment=f)
         return
     if grid in STEP_GRIDS:
         n, factors = STEP_GRIDS[grid]
@@ -647,6 +678,96 @@ def report_step(out: Path) -> str:
     return "\n".join(blocks)
 
 
+def _error_columns(runs: list, sizes: list, quantities: dict, extra=()) -> tuple[list, list]:
+    """Per run (and per run of ``extra``, first) the value and error of each quantity
+    against the Richardson limit of the three finest of ``runs`` (``sizes`` decreasing;
+    against the finest, marked *, where those are not asymptotic), and one line per
+    quantity on the order and limit."""
+    from ngcryo.convergence import richardson
+
+    est = {q: richardson([get(r) for r in runs[-3:]], sizes=sizes[-3:])
+           for q, get in quantities.items()} if len(runs) >= 3 else {}
+    rows = []
+    for r in (*extra, *runs):
+        cells = []
+        for q, get in quantities.items():
+            v, rr = get(r), est.get(q)
+            err = ""
+            if rr is not None:
+                ref = rr["limit"] if rr["reliable"] else get(runs[-1])
+                err = f"{(v - ref) / ref:+.1%}" + ("" if rr["reliable"] else "*")
+            cells += [f"{v:.5g}", err]
+        rows.append(cells)
+    notes = [f"{q}: observed order {rr['order']:.2f} over the three finest, limit "
+             f"{rr['limit']:.5g}." if rr["reliable"] else
+             f"{q}: not asymptotic over the three finest; * errors are against the finest."
+             for q, rr in est.items()]
+    return rows, notes
+
+
+FRONT_TITLES = {"pressure, graded, quarter": "Case I on the quarter of graded {n}²",
+                "case2, graded, quarter": "Case II on the quarter of graded {n}²",
+                "case3, quarter": "Case III on its quarter, maxh L_R/{n}",
+                "case4": "Case IV, maxh L_R/{n}"}
+QUANTITIES = {"max d": lambda r: r["d_max"], "Gamma": lambda r: r["crack_energy"][-1]}
+
+
+def _default_run(stored, variant, n, end):
+    """The stored sequence's run of (variant, n, end) at the former step controls."""
+    return next((r for r in stored if r["variant"] == variant and r["n"] == n
+                 and r["end_time"] == end and "crack_energy" in r
+                 and r.get("time_factor", 1.0) == 1.0 and r.get("grid") not in SIDE_GRIDS),
+                None)
+
+
+def report_front(out: Path) -> str:
+    """The front grids (``FRONT_GRIDS``): per case and mesh, max d and Gamma at the end
+    against the front increment (the run without the limit taken from the stored sequences
+    where the grid has none), errors against the limit of the three smallest increments;
+    then Case I's meshes at the increment 0.2, errors against the limit in h."""
+    stored = _stored(out)
+    front = [r for r in stored if r.get("grid") == "front"]
+    blocks = []
+    meshes = sorted({(r["variant"], r["n"], r["end_time"]) for r in front},
+                    key=lambda k: (list(FRONT_TITLES).index(k[0]), k[1]))
+    for variant, n, end in meshes:
+        runs = {r["front_increment"]: r for r in front
+                if (r["variant"], r["n"], r["end_time"]) == (variant, n, end)}
+        if None not in runs and _default_run(stored, variant, n, end) is not None:
+            runs[None] = _default_run(stored, variant, n, end)
+        limited = sorted((f for f in runs if f is not None), reverse=True)
+        if len(runs) < 2 or not limited:
+            continue
+        extra = [runs[None]] if None in runs else []
+        rows, notes = _error_columns([runs[f] for f in limited], limited, QUANTITIES, extra)
+        lines = [f"\n**{FRONT_TITLES[variant].format(n=n)}, to t = {end:g} s, against the "
+                 "front increment**\n",
+                 "| front increment | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+                 "|---|---|---|---|---|---|---|"]
+        for f, cells in zip([None] * len(extra) + limited, rows):
+            r = runs[f]
+            label = "none" if f is None else f"{f:g}"
+            lines.append(f"| {label} | {r['steps']} | {r.get('cpu', 0):.0f} | "
+                         + " | ".join(cells) + " |")
+        blocks.append("\n".join(lines + [""] + notes))
+    variant = "pressure, graded, quarter"
+    at = {r["n"]: r for r in front if r["variant"] == variant
+          and r["front_increment"] == 0.2 and r["end_time"] == 34.2}
+    if len(at) >= 3:
+        ns = sorted(at)
+        rows, notes = _error_columns([at[n] for n in ns], [1.0 / n for n in ns], QUANTITIES)
+        lines = ["\n**Case I on the quarter of graded n², to t = 34.2 s, at the front "
+                 "increment 0.2: max d and Gamma per mesh**\n",
+                 "| n² | cells | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+                 "|---|---|---|---|---|---|---|---|"]
+        for n, cells in zip(ns, rows):
+            r = at[n]
+            lines.append(f"| {n}² | {r['cells']} | {r['steps']} | {r['cpu']:.0f} | "
+                         + " | ".join(cells) + " |")
+        blocks.append("\n".join(lines + [""] + notes))
+    return "\n".join(blocks)
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -670,7 +791,7 @@ def main(argv=None) -> int:
     d.add_argument("--grid", default="short",
                    choices=("short", "full", "l", "beta", "fine", "reference", "reference2",
                             "reference3", "reference-time", "time-split", *INCREMENT_GRIDS,
-                            *STEP_GRIDS,
+                            *STEP_GRIDS, *FRONT_GRIDS,
                             "time", "all"))
     d.add_argument("--out", default=str(HERE / "results"))
     d.add_argument("--threads", type=int, default=None,
@@ -699,6 +820,7 @@ def main(argv=None) -> int:
                  "reference": report_reference(out),
                  "reference-time": report_reference_time(out),
                  "time-split": report_time_split(out), "step": report_step(out),
+                 "front": report_front(out),
                  **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
                     for v, spec in SEQUENCES.items()}}
         if args.write:

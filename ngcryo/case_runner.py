@@ -114,10 +114,10 @@ BUILDER_ONLY = {"case1": ("boundary_temperature",), "case2": ("boundary_temperat
 def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
               substep=None, damage_increment=None, refine: int = 0,
               history_energy: str | None = None, grading: float | None = None,
-              quarter: bool | None = None) -> Case:
+              quarter: bool | None = None, front_increment=None) -> Case:
     """Build ``case1`` ... ``case4`` from its shipped scene file (``ngcryo/scenes/<name>.toml``,
     :func:`ngcryo.scene_file.load_scene`) with optional size, step, end time, parameters and
-    time resolution (``substep``, ``damage_increment``:
+    time resolution (``substep``, ``damage_increment``, ``front_increment``:
     :func:`ngcryo.cases.with_time_resolution`). The Case is the one of its builder
     (:func:`ngcryo.cases.case1` ...) with the same options (``tests/test_scene_file.py``).
 
@@ -127,9 +127,9 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
     (:data:`BUILDER_ONLY`, e.g. case3's ``period``) are passed to the builder, which then
     makes the case, as does a registered case without a shipped file.
     ``refine = K`` splits every cell K times (h / 2^K, grading kept: ``geometry.refine``)
-    and halves the two step controls K times with it: the largest (T, phi) substep and the
-    damage increment per step (the given ones, or the case's defaults), so that space and
-    time are refined together (``ngcryo converge``). ``grading``: case1/case2's cells
+    and halves the step controls K times with it: the largest (T, phi) substep and the
+    damage and front increments per mechanics/damage step (the given ones, or the case's
+    defaults), so that space and time are refined together (``ngcryo converge``). ``grading``: case1/case2's cells
     graded towards the edges (``geometry.grading``, ``ngcryo.geometry.edge_grading``; None
     keeps the file's). ``history_energy``: ``Scene.history_energy`` (None keeps the
     default, ``"pressure"``; ``"displacement"`` is the pointwise evaluation).
@@ -166,12 +166,15 @@ def make_case(name: str, mesh_size=None, dt=None, end_time=None, overrides=None,
         from .scene_file import load_scene
 
         case = load_scene(path, history_energy=history_energy, **options)
-    case = with_time_resolution(case, substep, damage_increment)
+    case = with_time_resolution(case, substep, damage_increment, front_increment)
     if refine:
         scale = 0.5 ** refine
         scene = case.scene
+        targets = scene.time_step.target_change
         with_time_resolution(case, substep=scene.substep * scale,
-                             damage_increment=scene.time_step.target_change["d"] * scale)
+                             damage_increment=targets["d"] * scale,
+                             front_increment=targets["phi"] * scale if "phi" in targets
+                             else None)
     return case
 
 

@@ -110,6 +110,9 @@ class CaseDefaults:
             front has passed").
         damage_increment: wanted largest nodal change of d per mechanics/damage step, the
             quasi-static blocks' step control ("Multirate time stepping").
+        front_increment: wanted largest nodal change of phi over one mechanics/damage
+            step, so that those steps follow the front's passage (None: no such limit;
+            "The front's passage limits the mechanics step").
         substep_scheme: time discretization of the (T, phi) substeps ("BDF2 substeps and
             history sampling").
         sample_history: psi_0 sampled at every substep end for the damage history (same
@@ -134,6 +137,7 @@ class CaseDefaults:
     substep: float = 0.04
     substep_tolerance: dict = field(default_factory=lambda: {"T": 0.005, "phi": 2e-4})
     damage_increment: float = 0.005
+    front_increment: float | None = 0.2
     substep_scheme: str = "bdf2"
     sample_history: bool = True
     first_step_fraction: float = CHANGE_CONTROL_FLOOR
@@ -149,7 +153,10 @@ class CaseDefaults:
 
     def time_step(self) -> TimeStepOptions:
         """The step control of the cases (``Scene.time_step``)."""
-        return TimeStepOptions(target_change={"d": self.damage_increment},
+        targets = {"d": self.damage_increment}
+        if self.front_increment is not None:
+            targets["phi"] = self.front_increment
+        return TimeStepOptions(target_change=targets,
                                substep_tolerance=dict(self.substep_tolerance),
                                substep_scheme=self.substep_scheme,
                                sample_history=self.sample_history,
@@ -175,6 +182,7 @@ DEFAULTS = CaseDefaults()
 THERMAL_SUBSTEP = DEFAULTS.substep
 SUBSTEP_TOLERANCE = DEFAULTS.substep_tolerance
 DAMAGE_INCREMENT = DEFAULTS.damage_increment
+FRONT_INCREMENT = DEFAULTS.front_increment
 SUBSTEP_SCHEME = DEFAULTS.substep_scheme
 SAMPLE_HISTORY = DEFAULTS.sample_history
 FIRST_STEP_FRACTION = DEFAULTS.first_step_fraction
@@ -212,15 +220,18 @@ def _base_scene(mesh, material, end_time, dt, default_dt, defaults: CaseDefaults
 
 
 def with_time_resolution(case: Case, substep: float | None = None,
-                         damage_increment: float | None = None) -> Case:
+                         damage_increment: float | None = None,
+                         front_increment: float | None = None) -> Case:
     """``case`` with another time resolution of the cases' step control (in place; returned).
 
-    ``substep``: largest (T, phi) substep [s] (default ``DEFAULTS.substep``), in
-    (0, dt]; ``damage_increment``: wanted largest nodal change of d per mechanics/damage step
-    (default ``DEFAULTS.damage_increment``), in (0, 1]. None keeps the case's value. At fine
-    meshes the defaults leave max d several per cent below its time-converged value (Case I
-    100^2: -9.8 %; substep 0.005 s: -4.5 %; docs/modelling-choices.md, "Time-step error of
-    max d at fine meshes"); these are the two knobs that reduce that error.
+    ``substep``: largest (T, phi) substep [s] (default ``DEFAULTS.substep``), in (0, dt];
+    ``damage_increment``: wanted largest nodal change of d per mechanics/damage step
+    (default ``DEFAULTS.damage_increment``), in (0, 1]; ``front_increment``: wanted largest
+    nodal change of phi over one mechanics/damage step (default
+    ``DEFAULTS.front_increment``), in (0, 1]. None keeps the case's value. The front
+    increment decides the time error of the damage (docs/accuracy.md, "Time convergence"):
+    between mechanics steps the history sees the displacement only linearly in time, so a
+    step longer than the front's passage over a node misses part of psi_0's peak.
     """
     scene = case.scene
     if substep is not None:
@@ -228,11 +239,14 @@ def with_time_resolution(case: Case, substep: float | None = None,
             raise ValueError(f"{case.name}: substep = {substep!r}: must be a number of seconds "
                              f"in (0, dt = {scene.dt!r}]")
         scene = dataclasses.replace(scene, substep=float(substep))
-    if damage_increment is not None:
-        if not (_finite(damage_increment) and 0 < damage_increment <= 1):
-            raise ValueError(f"{case.name}: damage_increment = {damage_increment!r}: must be "
-                             "a number in (0, 1] (largest change of d per step)")
-        targets = {**scene.time_step.target_change, "d": float(damage_increment)}
+    for symbol, label, value in (("d", "damage_increment", damage_increment),
+                                 ("phi", "front_increment", front_increment)):
+        if value is None:
+            continue
+        if not (_finite(value) and 0 < value <= 1):
+            raise ValueError(f"{case.name}: {label} = {value!r}: must be a number in (0, 1] "
+                             f"(largest change of {symbol} per mechanics/damage step)")
+        targets = {**scene.time_step.target_change, symbol: float(value)}
         scene = dataclasses.replace(scene, time_step=dataclasses.replace(
             scene.time_step, target_change=targets))
     case.scene = scene

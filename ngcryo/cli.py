@@ -102,6 +102,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--damage-increment", type=float, default=None, metavar="X",
                    help="wanted largest change of d per step (default "
                         f"{DEFAULTS.damage_increment:g})")
+    r.add_argument("--front-increment", type=float, default=None, metavar="X",
+                   help="wanted largest change of phi per mechanics/damage step, the "
+                        f"control of the time error (default {DEFAULTS.front_increment:g}; "
+                        "docs/accuracy.md)")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override, e.g. --set G_c=1.0 (repeatable; "
                         "ngcryo list --params)")
@@ -264,8 +268,8 @@ def _resumed_options(args, given: dict) -> dict:
                          f"{stored.get('case')!r}, not {args.case!r}")
     for key, flag in (("mesh_size", "--mesh-size"), ("dt", "--dt"), ("end_time", "--end-time"),
                       ("substep", "--substep"), ("damage_increment", "--damage-increment"),
-                      ("refine", "--refine"), ("history_energy", "--history-energy"),
-                      ("grading", "--grading"), ("quarter", "--quarter"), ("set", "--set")):
+                      ("front_increment", "--front-increment"), ("refine", "--refine"),
+                      ("history_energy", "--history-energy"), ("grading", "--grading"), ("quarter", "--quarter"), ("set", "--set")):
         value = given.get(key)
         if value not in (None, {}) and value != stored.get(key):
             was = "the default" if stored.get(key) is None else repr(stored.get(key))
@@ -357,7 +361,8 @@ def _case_or_scene_file(cases):
 def _refuse_case_options(args) -> None:
     """Options of the registered cases that a scene file sets itself."""
     for key, flag in (("mesh_size", "--mesh-size"), ("substep", "--substep"),
-                      ("damage_increment", "--damage-increment"), ("grading", "--grading"),
+                      ("damage_increment", "--damage-increment"),
+                      ("front_increment", "--front-increment"), ("grading", "--grading"),
                       ("history_energy", "--history-energy")):
         if getattr(args, key) is not None:
             raise ValueError(f"{flag}: not for a scene file ({args.case}); set it in the file "
@@ -385,7 +390,8 @@ def _run(args) -> int:
                          "(0: no time-based checkpoints)")
     options = {"case": args.case, "mesh_size": size, "dt": args.dt, "end_time": args.end_time,
                "set": overrides}
-    for key in ("substep", "damage_increment"):  # only when given: older checkpoints agree
+    for key in ("substep", "damage_increment", "front_increment"):  # only when given:
+        # older checkpoints agree
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     if args.refine:
@@ -411,7 +417,7 @@ def _run(args) -> int:
                          options["set"], options.get("substep"),
                          options.get("damage_increment"), options.get("refine", 0),
                          options.get("history_energy"), options.get("grading"),
-                         options.get("quarter"))
+                         options.get("quarter"), options.get("front_increment"))
     wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

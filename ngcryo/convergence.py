@@ -156,6 +156,7 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
         rows.append({"refine": k, "cells": int(case.scene.mesh.ne),
                      "substep": case.scene.substep,
                      "damage_increment": case.scene.time_step.target_change.get("d"),
+                     "front_increment": case.scene.time_step.target_change.get("phi"),
                      "steps": summary.get("steps"), "wall": summary.get("wall_time"),
                      "d_max": summary.get("d_max"),
                      "crack_energy": crack.get("end") if isinstance(crack, dict) else None,
@@ -175,10 +176,16 @@ def converge(name: str, levels: int = 3, end_time: float | None = None, out=None
     return result
 
 
+def _increment(level: dict) -> str:
+    """A level's front increment (absent in records of runs without that control)."""
+    value = level.get("front_increment")
+    return "" if value is None else f"{value:.4g}"
+
+
 def format_table(result: dict) -> str:
     """The convergence table of :func:`converge` as Markdown."""
-    lines = ["| refine | cells | substep [s] | d increment | steps | wall [s] | max d | "
-             "est. error | Gamma | est. error |", "|" + "---|" * 10]
+    lines = ["| refine | cells | substep [s] | d increment | phi increment | steps | "
+             "wall [s] | max d | est. error | Gamma | est. error |", "|" + "---|" * 11]
     est = {q: result.get(q, {}).get("errors") for q in ("d_max", "crack_energy")}
     for k, lev in enumerate(result["levels"]):
         cells = []
@@ -189,7 +196,7 @@ def format_table(result: dict) -> str:
                       result[q]["limit"] else ""]
         wall = lev.get("wall")
         lines.append(f"| {lev['refine']} | {lev['cells']} | {lev['substep']:.4g} | "
-                     f"{lev['damage_increment']:.4g} | {lev['steps']} | "
+                     f"{lev['damage_increment']:.4g} | {_increment(lev)} | {lev['steps']} | "
                      f"{wall:.0f} | " if wall is not None else "| | ")
         lines[-1] += " | ".join(cells) + " |"
     for q, label in (("d_max", "max d"), ("crack_energy", "Gamma")):

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from ngcryo import cli
-from ngcryo.cases import (DAMAGE_INCREMENT, FIRST_STEP_FRACTION, THERMAL_SUBSTEP, WHOLE_SQUARE,
-                          case1, with_time_resolution)
+from ngcryo.cases import (DAMAGE_INCREMENT, FIRST_STEP_FRACTION, FRONT_INCREMENT,
+                          THERMAL_SUBSTEP, WHOLE_SQUARE, case1, with_time_resolution)
 from ngcryo.simulation import CHANGE_CONTROL_FLOOR, Simulation
 
 
@@ -77,6 +77,49 @@ def test_damage_increment_bounds_the_change_of_d_per_step():
     assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
 
 
+def test_front_increment_bounds_the_change_of_phi_per_step():
+    """With front_increment 0.1 every accepted mechanics/damage step above the floor
+    dt_max/64 changes phi by at most 2 x 0.1 at any node over the whole step (its (T, phi)
+    substeps together), and the run takes more steps than without the control."""
+    increment = 0.1
+    case = with_time_resolution(case1(n=16, end_time=3.0), front_increment=increment)
+    assert case.scene.time_step.target_change == {"d": DAMAGE_INCREMENT, "phi": increment}
+    sim = Simulation(case.scene)
+    sim.initialise()
+    before = sim.store.gf["phi"].vec.FV().NumPy().copy()
+    floor = case.scene.dt / 64
+    checked = 0
+    for info in sim.steps():
+        now = sim.store.gf["phi"].vec.FV().NumPy().copy()
+        if info.dt > floor * (1 + 1e-9):
+            assert float(np.max(np.abs(now - before))) <= 2 * increment, (info.step, info.dt)
+            checked += 1
+        before = now
+    assert checked >= 10
+    free = dataclasses.replace(case.scene, time_step=dataclasses.replace(
+        case.scene.time_step, target_change={"d": DAMAGE_INCREMENT}))
+    unlimited = Simulation(free)
+    unlimited.run()
+    assert len(sim.history) > len(unlimited.history)
+
+
+def test_max_d_converges_in_the_front_increment():
+    """Case I (graded quarter of 16², to 3 s): max d rises monotonically as the front
+    increment is halved from 0.4 to 0.05, and each change is at most 1/1.8 of the one
+    before, i.e. an observed order of at least 0.85 (measured: changes 1.97e-4, 9.3e-5,
+    1.9e-5; docs/accuracy.md, "Time convergence")."""
+    values = []
+    for increment in (0.4, 0.2, 0.1, 0.05):
+        sim = Simulation(with_time_resolution(case1(n=16, end_time=3.0),
+                                              front_increment=increment).scene)
+        sim.run()
+        values.append(float(np.max(sim.store.gf["d"].vec.FV().NumPy())))
+    changes = np.diff(values)
+    print("max d:", values, "changes:", changes)
+    assert np.all(changes > 0)
+    assert np.all(changes[1:] <= changes[:-1] / 1.8)
+
+
 def test_first_step_fraction_takes_the_first_step_of_the_redo_ladder():
     """The cases start at dt / 64 (``FIRST_STEP_FRACTION``): the first step the step control
     reaches from dt by six redone attempts (the initial jump of d overshoots its increment
@@ -106,6 +149,8 @@ def test_first_step_fraction_takes_the_first_step_of_the_redo_ladder():
     ({"substep": True}, r"substep = True"),
     ({"damage_increment": 1.5}, r"damage_increment = 1\.5: must be a number in \(0, 1\]"),
     ({"damage_increment": -0.01}, r"damage_increment = -0\.01"),
+    ({"front_increment": 0.0}, r"front_increment = 0\.0: must be a number in \(0, 1\]"),
+    ({"front_increment": float("inf")}, r"front_increment = inf"),
 ])
 def test_with_time_resolution_refuses_bad_values(kwargs, pattern):
     case = case1(n=2, end_time=0.1, **WHOLE_SQUARE)
@@ -146,3 +191,4 @@ def test_stated_defaults_are_the_cases_values():
         stated = f"(default {value:g}"
         assert stated in RUN_PARAMETERS[name][2], name
         assert stated in help_text, name
+    assert f"(default {FRONT_INCREMENT:g};" in help_text
