@@ -238,7 +238,7 @@ def test_failed_run_is_recorded_and_the_others_finish(client, tmp_path):
     rows = {r["dt"]: r for r in load_results(out)}
     assert rows[0.02]["status"] == "ok" and rows[0.02]["d_max"] is not None
     assert rows[0.5]["status"] == "failed" and rows[0.5]["d_max"] is None
-    assert "Scene.dt = 0.5: must not exceed end_time" in rows[0.5]["error"]
+    assert "dt = 0.5: must not exceed end_time = 0.1" in rows[0.5]["error"]
     assert study.run(out, client=client, progress=False, retry_failed=False).executed == 0
     retry = study.run(out, client=client, progress=False)
     assert (retry.executed, retry.failed) == (1, 1)
