@@ -91,7 +91,6 @@ STEP_GRIDS = {"step": (64, (1.0, 0.5, 0.25, 0.125)), "step-128": (128, (0.5, 0.2
 FRONT_GRIDS = {
     "front": [("pressure, graded, quarter", 64, 34.2, f) for f in (None, 0.2, 0.1, 0.05)],
     "front-128": [("pressure, graded, quarter", 128, 34.2, f) for f in (0.2, 0.1, 0.05)],
-    "front-case2": [("case2, graded, quarter", 128, 34.2, f) for f in (0.2, 0.1)],
     "front-case3": [("case3, quarter", 80, 8.55, f) for f in (0.2, 0.1, 0.05)],
     "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
     "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],

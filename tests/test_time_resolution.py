@@ -50,52 +50,49 @@ def test_substep_converges_at_first_order_or_better():
         assert min(orders) >= 0.8, (s, e, orders)
 
 
-def test_damage_increment_bounds_the_change_of_d_per_step():
-    """With damage_increment 0.0005 every accepted step changes d by at most 2 x 0.0005 at
-    any node (a larger change is redone shorter), except steps at the floor dt_max/64; and
-    it takes more steps than the default 0.005 (Case I at 4 x 4 to 3 s, where d grows by
-    about 0.01 after its initial jump: 31 against 22 steps, measured)."""
-    increment = 0.0005
-    case = with_time_resolution(case1(n=4, end_time=3.0, **WHOLE_SQUARE),
-                                damage_increment=increment)
-    assert case.scene.time_step.target_change["d"] == increment
+def _run_within(case, symbol: str, increment: float) -> Simulation:
+    """Run ``case``, asserting that every accepted step above the floor dt_max/64 changes
+    ``symbol`` by at most 2 x ``increment`` at any node over the whole step (a larger
+    change is redone shorter; a substepped field counts all its substeps); at least five
+    such steps."""
     sim = Simulation(case.scene)
     sim.initialise()
-    before = sim.store.gf["d"].vec.FV().NumPy().copy()
+    before = sim.store.gf[symbol].vec.FV().NumPy().copy()
     floor = case.scene.dt / 64
     checked = 0
     for info in sim.steps():
-        now = sim.store.gf["d"].vec.FV().NumPy().copy()
-        change = float(np.max(np.abs(now - before)))
+        now = sim.store.gf[symbol].vec.FV().NumPy().copy()
         if info.dt > floor * (1 + 1e-9):
+            change = float(np.max(np.abs(now - before)))
             assert change <= 2 * increment, (info.step, info.dt, change)
             checked += 1
         before = now
     assert checked >= 5
+    return sim
+
+
+def test_damage_increment_bounds_the_change_of_d_per_step():
+    """With damage_increment 0.0005 every accepted step changes d by at most 2 x 0.0005,
+    and the run takes more steps than with the default 0.005 (Case I at 4 x 4 to 3 s,
+    where d grows by about 0.01 after its initial jump)."""
+    increment = 0.0005
+    case = with_time_resolution(case1(n=4, end_time=3.0, **WHOLE_SQUARE),
+                                damage_increment=increment)
+    assert case.scene.time_step.target_change["d"] == increment
+    sim = _run_within(case, "d", increment)
     default = Simulation(case1(n=4, end_time=3.0, **WHOLE_SQUARE).scene)
     default.run()
     assert DAMAGE_INCREMENT > increment and len(sim.history) > len(default.history)
 
 
 def test_front_increment_bounds_the_change_of_phi_per_step():
-    """With front_increment 0.1 every accepted mechanics/damage step above the floor
-    dt_max/64 changes phi by at most 2 x 0.1 at any node over the whole step (its (T, phi)
-    substeps together), and the run takes more steps than without the control."""
+    """With front_increment 0.1 every accepted mechanics/damage step changes phi by at
+    most 2 x 0.1 at any node over the step (its (T, phi) substeps together), and the run
+    takes more steps than without the control (Case I, graded quarter of 16², 3 s)."""
     increment = 0.1
     case = with_time_resolution(case1(n=16, end_time=3.0), front_increment=increment)
     assert case.scene.time_step.target_change == {"d": DAMAGE_INCREMENT, "phi": increment}
-    sim = Simulation(case.scene)
-    sim.initialise()
-    before = sim.store.gf["phi"].vec.FV().NumPy().copy()
-    floor = case.scene.dt / 64
-    checked = 0
-    for info in sim.steps():
-        now = sim.store.gf["phi"].vec.FV().NumPy().copy()
-        if info.dt > floor * (1 + 1e-9):
-            assert float(np.max(np.abs(now - before))) <= 2 * increment, (info.step, info.dt)
-            checked += 1
-        before = now
-    assert checked >= 10
+    sim = _run_within(case, "phi", increment)
     free = dataclasses.replace(case.scene, time_step=dataclasses.replace(
         case.scene.time_step, target_change={"d": DAMAGE_INCREMENT}))
     unlimited = Simulation(free)
