@@ -94,6 +94,7 @@ FRONT_GRIDS = {
     "front-case3": [("case3, quarter", 80, 8.55, f) for f in (0.2, 0.1, 0.05)],
     "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
     "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],
+    "reference3-front": [("case3, quarter", n, 8.55, 0.2) for n in (40, 160)],
 }
 #: the grids whose runs vary the time controls, outside the mesh sequences
 SIDE_GRIDS = ("time-split", "increment", "step", "front")
@@ -749,20 +750,24 @@ def report_front(out: Path) -> str:
             lines.append(f"| {label} | {r['steps']} | {r.get('cpu', 0):.0f} | "
                          + " | ".join(cells) + " |")
         blocks.append("\n".join(lines + [""] + notes))
-    variant = "pressure, graded, quarter"
-    at = {r["n"]: r for r in front if r["variant"] == variant
-          and r["front_increment"] == 0.2 and r["end_time"] == 34.2}
-    if len(at) >= 3:
+    for variant, end, unit in (("pressure, graded, quarter", 34.2, "{n}²"),
+                               ("case3, quarter", 8.55, "L_R/{n}")):
+        at = {r["n"]: r for r in front if r["variant"] == variant
+              and r["front_increment"] == 0.2 and r["end_time"] == end}
+        if len(at) < 3:
+            continue
         ns = sorted(at)
         rows, notes = _error_columns([at[n] for n in ns], [1.0 / n for n in ns], QUANTITIES)
-        lines = ["\n**Case I on the quarter of graded n², to t = 34.2 s, at the front "
-                 "increment 0.2: max d and Gamma per mesh**\n",
-                 "| n² | cells | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
+        title = FRONT_TITLES[variant].format(n="n").replace("n²", "n²")
+        lines = [f"\n**{title}, to t = {end:g} s, at the front increment 0.2: max d and "
+                 "Gamma per mesh**\n",
+                 f"| {'n²' if '²' in unit else 'maxh'} | cells | steps | CPU [s] | max d | "
+                 "error | Gamma [J/m] | error |",
                  "|---|---|---|---|---|---|---|---|"]
         for n, cells in zip(ns, rows):
             r = at[n]
-            lines.append(f"| {n}² | {r['cells']} | {r['steps']} | {r['cpu']:.0f} | "
-                         + " | ".join(cells) + " |")
+            lines.append(f"| {unit.format(n=n)} | {r['cells']} | {r['steps']} | "
+                         f"{r['cpu']:.0f} | " + " | ".join(cells) + " |")
         blocks.append("\n".join(lines + [""] + notes))
     return "\n".join(blocks)
 
