@@ -350,13 +350,13 @@ def freeze_thaw_protocol(T_m: float, period: float):
     return outer, inner
 
 
-def case3(maxh: float = L_R / 80, dt: float | None = None, end_time: float | None = None,
+def case3(maxh: float = L_R / 160, dt: float | None = None, end_time: float | None = None,
           period: float = 8.55, refine: int = 0, quarter: bool = True, **overrides) -> Case:
     """Case III (§5.3): square annulus under the freeze--thaw protocol, beta = 8e-3 J/m.
 
-    The defaults, the quarter at maxh = L_R/80, give max d 4 % below the converged
-    reference and Gamma within 0.7 % of the finest level (docs/accuracy.md); the whole
-    annulus at maxh = L_R/40 is 12 % low in max d.
+    The defaults, the quarter at maxh = L_R/160 with the cases' front increment, give max d
+    about 4 % below the limit in space and Gamma within 0.1 % of it (docs/accuracy.md, "The
+    error of each default"); the quarter at maxh = L_R/80 is 9 % low in max d.
 
     ``quarter``: the case is symmetric about both axes, so run only the part in the first
     quadrant, with u_1 = 0 on the cut x = 0 and u_2 = 0 on y = 0 in place of the pins; the
