@@ -95,7 +95,6 @@ FRONT_GRIDS = {
     "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
     "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],
     "reference3-front": [("case3, quarter", n, 8.55, 0.2) for n in (40, 160)],
-    "reference2-front": [("case2, graded, quarter", n, 34.2, 0.2) for n in (96, 128, 192)],
 }
 #: the grids whose runs vary the time controls, outside the mesh sequences
 SIDE_GRIDS = ("time-split", "increment", "step", "front")
@@ -752,7 +751,6 @@ def report_front(out: Path) -> str:
                          + " | ".join(cells) + " |")
         blocks.append("\n".join(lines + [""] + notes))
     for variant, end, unit in (("pressure, graded, quarter", 34.2, "{n}²"),
-                               ("case2, graded, quarter", 34.2, "{n}²"),
                                ("case3, quarter", 8.55, "L_R/{n}")):
         at = {r["n"]: r for r in front if r["variant"] == variant
               and r["front_increment"] == 0.2 and r["end_time"] == end}
