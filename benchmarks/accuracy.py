@@ -83,8 +83,9 @@ TIME_SPLIT_GRID = [(1.0, 1.0, 1), (0.5, 1.0, 1), (1.0, 0.5, 1), (1.0, 1.0, 4)]
 #: per factor so that two can run side by side: grid name -> increment factor
 INCREMENT_GRIDS = {"increment-half": 0.5, "increment-quarter": 0.25}
 #: the largest mechanics/damage step (the case's dt, 0.25 s for Case I) times the factor,
-#: the substep cap and the damage increment kept: grid name -> (cells per side, factors)
-STEP_GRIDS = {"step": (64, (1.0, 0.5, 0.25, 0.125)), "step-128": (128, (0.5, 0.25))}
+#: the substep cap and the damage increment kept, no front increment (factor 1: the
+#: reference sequence's run): grid name -> (cells per side, factors)
+STEP_GRIDS = {"step": (64, (0.5, 0.25, 0.125))}
 #: the front increment (largest change of phi per mechanics/damage step; None: no such
 #: limit) on each case's default mesh, and the Case I meshes at the cases' increment 0.2:
 #: grid name -> [(variant, cells per side, end time, front increment)]
