@@ -666,7 +666,8 @@ def report_step(out: Path) -> str:
                     ref = rr["limit"] if rr["reliable"] else get(runs[order[-1]])
                     err = f"{(v - ref) / ref:+.1%}" + ("" if rr["reliable"] else "*")
                 cells += [f"{v:.5g}", err]
-            lines.append(f"| {r.get('dt', 0.25 * f):g} | {r['steps']} | {r['cpu']:.0f} | "
+            cpu = f"{r['cpu']:.0f}" + ("" if r.get("grid") == "step" else " (other batch)")
+            lines.append(f"| {r.get('dt', 0.25 * f):g} | {r['steps']} | {cpu} | "
                          + " | ".join(cells) + " |")
         for q, rr in est.items():
             if rr["reliable"]:
