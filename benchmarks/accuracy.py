@@ -631,52 +631,31 @@ def report_time_split(out: Path) -> str:
 
 def report_step(out: Path) -> str:
     """The step grids (``STEP_GRIDS``): per mesh, max d and Gamma at the end against the
-    largest mechanics/damage step, their observed order in dt and each step's error against
-    the Richardson limit of the three shortest (against the shortest, marked *, where those
-    are not asymptotic). The factor-1 run of a mesh is its default-step record."""
-    from ngcryo.convergence import richardson
-
+    largest mechanics/damage step, each step's error against the Richardson limit of the
+    three shortest (``_error_columns``). The factor-1 run of a mesh is the reference
+    sequence's record (``_default_run``)."""
     stored = _stored(out)
     blocks = []
-    for grid, (n, factors) in STEP_GRIDS.items():
+    for n, _ in STEP_GRIDS.values():
         runs = {r["dt_factor"]: r for r in stored if r.get("grid") == "step" and r["n"] == n}
-        if 1.0 not in runs:  # the mesh's default-step record
-            base = [r for r in stored if r["variant"] == "pressure, graded, quarter"
-                    and r["n"] == n and r["end_time"] == 34.2 and "crack_energy" in r
-                    and r.get("time_factor", 1.0) == 1.0 and r.get("grid") not in SIDE_GRIDS]
-            if base:
-                runs[1.0] = base[0]
+        base = _default_run(stored, "pressure, graded, quarter", n, 34.2)
+        if 1.0 not in runs and base is not None:
+            runs[1.0] = base
         if len(runs) < 2:
             continue
         order = sorted(runs, reverse=True)
-        quantities = {"max d": lambda r: r["d_max"], "Gamma": lambda r: r["crack_energy"][-1]}
-        est = {q: richardson([get(runs[f]) for f in order[-3:]], sizes=order[-3:])
-               for q, get in quantities.items()} if len(order) >= 3 else {}
+        rows, notes = _error_columns([runs[f] for f in order], order, QUANTITIES)
         lines = [f"\n**Case I on the quarter of graded {n}², to t = 34.2 s, against the "
                  "largest mechanics/damage step** (substep cap 0.04 s and damage increment "
                  "0.005 kept)\n",
                  "| largest step [s] | steps | CPU [s] | max d | error | Gamma [J/m] | error |",
                  "|---|---|---|---|---|---|---|"]
-        for f in order:
-            r, cells = runs[f], []
-            for q, get in quantities.items():
-                v, rr = get(r), est.get(q)
-                err = ""
-                if rr is not None:
-                    ref = rr["limit"] if rr["reliable"] else get(runs[order[-1]])
-                    err = f"{(v - ref) / ref:+.1%}" + ("" if rr["reliable"] else "*")
-                cells += [f"{v:.5g}", err]
+        for f, cells in zip(order, rows):
+            r = runs[f]
             cpu = f"{r['cpu']:.0f}" + ("" if r.get("grid") == "step" else " (other batch)")
             lines.append(f"| {r.get('dt', 0.25 * f):g} | {r['steps']} | {cpu} | "
                          + " | ".join(cells) + " |")
-        for q, rr in est.items():
-            if rr["reliable"]:
-                lines.append(f"\n{q}: observed order {rr['order']:.2f} in the step (the three "
-                             f"shortest), limit {rr['limit']:.5g}.")
-            else:
-                lines.append(f"\n{q}: not asymptotic over the three shortest steps; * errors "
-                             "are against the shortest.")
-        blocks.append("\n".join(lines))
+        blocks.append("\n".join(lines + [""] + notes))
     return "\n".join(blocks)
 
 
