@@ -22,6 +22,7 @@
     python -m benchmarks.whole_runs LABEL RUN/summary.json TIME.log --command CMD
                                                         (a whole run at the paper's resolution)
     python -m benchmarks.mkl_gain [--repeats 3]   (the main job with and without MKL's pardiso)
+    python -m benchmarks.step_threads [--sizes 16,32,64,128]   (BLAS pools, TaskManager)
     python -m benchmarks report [--check]   (RESULTS.md from results/*.json)
 
 Each configuration is run ``--repeats`` times; the median wall time is reported with the

@@ -37,6 +37,9 @@ Kinds:
   per block on the tangents of the 3D kidney solid, with the fitted exponents;
 * ``kidney-3d`` (``python -m benchmarks.kidney_3d``): whole runs of the shipped 3D kidney
   scene against the mesh size (rendered by ``benchmarks.kidney_3d.render``);
+* ``step-threads`` (``python -m benchmarks.step_threads``): Case I per size with the BLAS
+  pools threaded or not and the steps under the TaskManager or not (rendered by
+  ``benchmarks.step_threads.render``);
 * tables of runs, one row each (:func:`render_runs`, columns in :data:`COLUMNS`):
   ``whole-runs`` (``python -m benchmarks.whole_runs``: whole runs at the paper's
   resolution), ``time-resolution`` (``python -m benchmarks.time_convergence ... --record
@@ -601,6 +604,13 @@ def render_runs(rec: dict) -> str:
         AFTER.get(rec["kind"], lambda r: "")(rec))
 
 
+def render_step_threads(rec: dict) -> str:
+    """Case I per thread configuration (:func:`benchmarks.step_threads.render`)."""
+    from .step_threads import render
+
+    return render(rec)
+
+
 def render_kidney_3d(rec: dict) -> str:
     """Whole runs of the 3D kidney scene (:func:`benchmarks.kidney_3d.render`)."""
     from .kidney_3d import render
@@ -613,6 +623,7 @@ RENDERERS = {"work-precision": render_work_precision, "mkl-gain": render_mkl_gai
              "case1-scaling": render_case1_scaling, "case4-memory": render_case4_memory,
              "case1-window": render_case1_window, "case1-cost": render_case1_cost,
              "solvers-3d": render_solvers_3d, "kidney-3d": render_kidney_3d,
+             "step-threads": render_step_threads,
              **{kind: render_runs for kind in COLUMNS}}
 
 

@@ -29,7 +29,7 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-from ngsolve import VERTEX, CoefficientFunction, NodeId, Parameter, TaskManager
+from ngsolve import VERTEX, CoefficientFunction, NodeId, Parameter
 
 from .diagnostics import stop_message
 from .errors import BoundsError, ConvergenceError, SimulationError
@@ -39,11 +39,11 @@ from .scene import AUTO_REAL_NDOF, Scene
 from .solvers.block import Block, DirichletBC
 from .solvers.staggered import StaggeredScheme, StepReport
 from .store import FieldStore
+from . import threads
+from .threads import step_threads
 from .time_integration import CHANGE_CONTROL_FLOOR, StepController, StepPredictor, Substepper
 
 __all__ = ["CHANGE_CONTROL_FLOOR", "Simulation", "StepInfo"]
-
-THREADED_NDOF = 100_000  #: blocks above this size are assembled and factorized in parallel
 
 
 @dataclass
@@ -97,9 +97,8 @@ class Simulation:
                              scene.newton_options(group), compile=self.compile)
                        for group in groups]
         self.scheme = StaggeredScheme(self.blocks, self.store, scene.staggered)
-        #: steps run under NGSolve's TaskManager (threaded assembly and factorization), which
-        #: costs ~30 ms per entry: worth it only for large blocks
-        self.threaded = max(b.fes.ndof for b in self.blocks) > THREADED_NDOF
+        #: unknowns of the largest block: steps run threaded above ``threads.THREADED_NDOF``
+        self.ndof_max = max(b.fes.ndof for b in self.blocks)
         if self.substepper is not None:
             self.substepper.attach(self.blocks[0], lambda symbols: self.check_bounds(symbols))
         self.step_predictor = self._attach_step_predictor()
@@ -222,12 +221,15 @@ class Simulation:
                 callback(self, info)
         return self.history
 
+    @property
+    def threaded(self) -> bool:
+        """Whether the steps run under NGSolve's TaskManager (:mod:`ngcryo.threads`)."""
+        return self.ndof_max > threads.THREADED_NDOF
+
     def try_step(self, dt: float) -> StepReport:
         """Solve the step (t, t + dt) without accepting it (:meth:`undo` takes it back)."""
-        if self.threaded:
-            with TaskManager():
-                return self._solve_step(dt)
-        return self._solve_step(dt)
+        with step_threads(self.ndof_max):
+            return self._solve_step(dt)
 
     def _solve_step(self, dt: float) -> StepReport:
         t_end = self.t + dt
