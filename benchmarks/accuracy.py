@@ -753,6 +753,14 @@ def report_front(out: Path) -> str:
     return "\n".join(blocks)
 
 
+def report_case1_reference(out: Path) -> str:
+    """The reference of ``python -m benchmarks.case1_reference`` (its stored record)."""
+    from .case1_reference import render
+
+    path = out / "case1-reference.json"
+    return render(json.loads(path.read_text())) if path.is_file() else ""
+
+
 def write_tables(page: Path, parts: dict) -> None:
     """Put each rendered part between its markers in ``page`` (the rest is kept)."""
     import re
@@ -805,7 +813,7 @@ def main(argv=None) -> int:
                  "reference": report_reference(out),
                  "reference-time": report_reference_time(out),
                  "time-split": report_time_split(out), "step": report_step(out),
-                 "front": report_front(out),
+                 "front": report_front(out), "case1-reference": report_case1_reference(out),
                  **{f"sequence-{spec[0].split()[-1]}": report_sequence(out, v)
                     for v, spec in SEQUENCES.items()}}
         if args.write:
