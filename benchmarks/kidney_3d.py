@@ -1,6 +1,6 @@
 """Whole runs of the shipped 3D kidney scene against the mesh size: cost and memory.
 
-    python -m benchmarks.kidney_3d --maxh A,B,C [--end-time S] [--threads 2]
+    python -m benchmarks.kidney_3d --maxh A,B,C [--end-time S] [--threads 2] [--project MAXH]
                                    [--out benchmarks/results]
 
 Runs ``ngcryo/scenes/kidney.toml`` (Case IV in 3D: the kidney-like solid with Case IV's
@@ -15,8 +15,10 @@ finished ones. Per size the record holds the tetrahedra, the unknowns per block,
 steps, the wall time (the run's own, resumed parts included), the CPU time and the peak
 resident memory (``resource.getrusage``: the CPU summed, the memory the largest over the
 processes that ran it, a killed one's CPU time lost), the wall per block (the summary's ``block_wall``), max d and the
-frozen fraction at the end; the renderer fits the exponent of the wall time against the
-total unknowns (log-log least squares over the finished runs). The record is
+frozen fraction at the end; the renderer fits the exponent of the CPU time against the
+total unknowns (log-log least squares over the finished runs) and, with ``--project MAXH``,
+projects the CPU time at MAXH (its unknowns counted from the scene's spaces, no run). The
+record is
 ``OUT/kidney-3d.json``; with the default ``--out`` ``python -m benchmarks report`` renders
 it into benchmarks/RESULTS.md, "kidney-3d".
 """
@@ -105,14 +107,35 @@ def row(maxh: float, folder: Path) -> dict:
             "status": s["status"]}
 
 
-def cost_exponent(rows: list) -> float | None:
-    """Exponent of the wall time against the total unknowns (log-log least squares) over
-    the finished rows; None below two sizes."""
-    pts = [(r["unknowns_total"], r["wall_s"]) for r in rows
-           if r["status"] == "complete" and r["wall_s"] > 0]
+def cost_fit(rows: list) -> tuple[float, float] | None:
+    """(exponent, log factor) of the CPU time against the total unknowns (log-log least
+    squares) over the finished rows; None below two sizes. The CPU time, not the wall:
+    with one thread it is the run's work, which a shared machine's load (or a run stopped
+    for a while) leaves unchanged."""
+    pts = [(r["unknowns_total"], r["cpu_s"]) for r in rows
+           if r["status"] == "complete" and r["cpu_s"] > 0]
     if len({n for n, _ in pts}) < 2:
         return None
-    return float(np.polyfit(np.log([n for n, _ in pts]), np.log([w for _, w in pts]), 1)[0])
+    k, c = np.polyfit(np.log([n for n, _ in pts]), np.log([w for _, w in pts]), 1)
+    return float(k), float(c)
+
+
+def cost_exponent(rows: list) -> float | None:
+    """The exponent of :func:`cost_fit` (None below two sizes)."""
+    fit = cost_fit(rows)
+    return None if fit is None else fit[0]
+
+
+def scene_unknowns(maxh: float | None = None) -> dict:
+    """Tetrahedra and unknowns of the kidney scene at ``maxh`` (default the file's), from
+    its mesh and spaces (no run)."""
+    from ngcryo import Simulation
+    from ngcryo.scene_file import load_scene, shipped_scenes
+
+    sim = Simulation(load_scene(shipped_scenes()["kidney"], mesh_size=maxh).scene)
+    unknowns = {b.name: int(b.fes.ndof) for b in sim.blocks}
+    return {"maxh": maxh, "tetrahedra": int(sim.mesh.ne), "unknowns": unknowns,
+            "unknowns_total": sum(unknowns.values())}
 
 
 def render(rec: dict) -> str:
@@ -133,6 +156,16 @@ def render(rec: dict) -> str:
             "–" if r["frozen_fraction"] is None else f"{r['frozen_fraction']:.3f}",
             r["status"]])
     k = rec.get("cost_exponent")
+    fit = cost_fit(rec["rows"])
+    target = rec.get("target")
+    projection = ""
+    if fit is not None and target is not None and not any(
+            r["unknowns_total"] == target["unknowns_total"] for r in rec["rows"]):
+        cpu = float(np.exp(fit[1]) * target["unknowns_total"] ** fit[0])
+        projection = (f" Projected from that fit for the scene file's size (maxh "
+                      f"{target['maxh']:g} m, {target['tetrahedra']:,} tetrahedra, "
+                      f"{target['unknowns_total']:,} unknowns): {cpu / 3600:.1f} CPU hours "
+                      "on one thread.")
     return _page(
         "The shipped 3D kidney scene (`ngcryo/scenes/kidney.toml`: Case IV's material and "
         "data on the kidney-like solid, the (T, phi) and damage blocks by GMRes / CG with "
@@ -148,8 +181,8 @@ def render(rec: dict) -> str:
                 "CPU [s]", "peak RSS [GB]", "wall per block [s]", "max d",
                 "frozen fraction", "status"], table),
         "" if k is None else
-        f"Wall time against the total unknowns (log-log least squares over the complete "
-        f"runs): exponent {k:.2f}.")
+        f"CPU time against the total unknowns (log-log least squares over the complete "
+        f"runs): exponent {k:.2f}.{projection}")
 
 
 def main(argv=None) -> int:
@@ -160,6 +193,9 @@ def main(argv=None) -> int:
                    help="end time [s] (default the scene file's, 1.21752)")
     p.add_argument("--threads", type=int, default=2, help="ngsolve.SetNumThreads")
     p.add_argument("--out", default=str(HERE / "results"))
+    p.add_argument("--project", type=float, default=None, metavar="MAXH",
+                   help="also count the unknowns at MAXH (no run) and project the CPU time "
+                        "there from the fit")
     p.add_argument("--one", action="store_true", help=argparse.SUPPRESS)  # a size's process
     args = p.parse_args(argv)
     try:
@@ -196,7 +232,8 @@ def main(argv=None) -> int:
            "end_time": args.end_time or rows[0]["time"],
            "env": {k: os.environ.get(k) for k in ("MKL_NUM_THREADS", "OMP_NUM_THREADS")},
            "wall_s": time.perf_counter() - start, "rows": rows,
-           "cost_exponent": cost_exponent(rows)}
+           "cost_exponent": cost_exponent(rows),
+           "target": scene_unknowns(args.project) if args.project else None}
     if out.resolve() == (HERE / "results").resolve():
         report.write("kidney-3d", rec, out)  # and renders benchmarks/RESULTS.md
     else:  # a record elsewhere leaves benchmarks/RESULTS.md alone
