@@ -96,6 +96,9 @@ FRONT_GRIDS = {
     "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
     "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],
     "reference3-front": [("case3, quarter", n, 8.55, 0.2) for n in (40, 160)],
+    # Case II's meshes at 0.2 (two grids: run side by side on 2 cores)
+    "reference2-front": [("case2, graded, quarter", n, 34.2, 0.2) for n in (96, 128)],
+    "reference2-front-192": [("case2, graded, quarter", 192, 34.2, 0.2)],
 }
 #: the grids whose runs vary the time controls, outside the mesh sequences
 SIDE_GRIDS = ("time-split", "increment", "step", "front")
@@ -732,6 +735,7 @@ def report_front(out: Path) -> str:
                          + " | ".join(cells) + " |")
         blocks.append("\n".join(lines + [""] + notes))
     for variant, end, unit in (("pressure, graded, quarter", 34.2, "{n}²"),
+                               ("case2, graded, quarter", 34.2, "{n}²"),
                                ("case3, quarter", 8.55, "L_R/{n}")):
         at = {r["n"]: r for r in front if r["variant"] == variant
               and r["front_increment"] == 0.2 and r["end_time"] == end}
