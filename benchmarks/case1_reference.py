@@ -81,7 +81,7 @@ def _time_correction(coarse: dict, fine: dict) -> tuple[float, float]:
 
 def evaluate(runs: dict, diagnosis: Path | None = None) -> dict:
     """The reference of each quantity from ``runs`` ({(n, f): stored run})."""
-    from ngcryo.convergence import richardson
+    from ngcryo.convergence import extrapolate, richardson
 
     out = {}
     for key, label in QUANTITIES.items():
@@ -90,18 +90,14 @@ def evaluate(runs: dict, diagnosis: Path | None = None) -> dict:
         r = richardson(q, sizes=h)
         p = r["order"]
         if r["reliable"]:
-            band = []
-            for dp in (-0.5, 0.5):
-                hp = [x ** (p + dp) for x in h]
-                band.append(q[-1] + (q[-1] - q[-2]) * hp[-1] / (hp[-2] - hp[-1]))
-            space_err = max(abs(b - r["limit"]) for b in band)
+            space_err = max(abs(extrapolate(q, h, p + dp) - r["limit"]) for dp in (-0.5, 0.5))
         else:  # no asymptotic order: the finest level, its last change as the band
             space_err = r["errors"][-1]
         c, c_err = _time_correction(_values(runs[(64, 0.2)])[key],
                                     _values(runs[(64, 0.1)])[key])
         drift = None
         if diagnosis is not None:
-            fine = [diagnosis / _path(Path("."), 128, f).name for f in (0.2, 0.1, 0.05)]
+            fine = [_path(diagnosis, 128, f) for f in (0.2, 0.1, 0.05)]
             if all(p_.is_file() for p_ in fine):
                 v = [_values(json.loads(p_.read_text()))[key] for p_ in fine]
                 t = richardson(v, sizes=[0.2, 0.1, 0.05])

@@ -49,6 +49,12 @@ def _order(h, prev: float, last: float) -> float | None:
     return 0.5 * (lo + hi)
 
 
+def extrapolate(values, sizes, order: float) -> float:
+    """The limit q_inf of q = q_inf + C h^order through the last two (size, value) pairs."""
+    (h2, h3), (q2, q3) = sizes[-2:], values[-2:]
+    return q3 + (q3 - q2) * h3 ** order / (h2 ** order - h3 ** order)
+
+
 def richardson(values, ratio: float = 2.0, sizes=None) -> dict:
     """Observed order and Richardson limit of a sequence refined by ``ratio`` per level,
     or with the cell sizes ``sizes`` (any decreasing values proportional to h, e.g. 1/n).
@@ -77,7 +83,7 @@ def richardson(values, ratio: float = 2.0, sizes=None) -> dict:
             p = _order(h[-3:], prev, last)
             if p is not None and ORDER_RANGE[0] < p < ORDER_RANGE[1]:
                 order, reliable = p, True
-                limit = q[-1] + last * h[-1] ** p / (h[-2] ** p - h[-1] ** p)
+                limit = extrapolate(q, h, p)
     if not reliable:  # no asymptotic claim: the last difference bounds the finest error
         errors = [abs(v - q[-1]) for v in q[:-1]] + [abs(last)]
     else:

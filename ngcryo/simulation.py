@@ -40,7 +40,6 @@ from .solvers.block import Block, DirichletBC
 from .solvers.staggered import StaggeredScheme, StepReport
 from .store import FieldStore
 from . import threads
-from .threads import step_threads
 from .time_integration import CHANGE_CONTROL_FLOOR, StepController, StepPredictor, Substepper
 
 __all__ = ["CHANGE_CONTROL_FLOOR", "Simulation", "StepInfo"]
@@ -228,7 +227,7 @@ class Simulation:
 
     def try_step(self, dt: float) -> StepReport:
         """Solve the step (t, t + dt) without accepting it (:meth:`undo` takes it back)."""
-        with step_threads(self.ndof_max):
+        with threads.step_threads(self.ndof_max):
             return self._solve_step(dt)
 
     def _solve_step(self, dt: float) -> StepReport:

@@ -22,14 +22,13 @@ def _run(monkeypatch, threaded: bool):
 def test_taskmanager_run_repeats_the_serial_run(monkeypatch):
     import ngsolve
 
-    old = ngsolve.GetNumThreads() if hasattr(ngsolve, "GetNumThreads") else None
+    old = ngsolve.GetNumThreads()
     ngsolve.SetNumThreads(2)
     try:
         serial = _run(monkeypatch, False)
         threaded = _run(monkeypatch, True)
     finally:
-        if old is not None:
-            ngsolve.SetNumThreads(old)
+        ngsolve.SetNumThreads(old)
     assert len(serial) == len(threaded)
     assert np.allclose(serial, threaded, rtol=1e-9, atol=0)
     assert serial[-1][1] > 1e-3  # (there is damage to compare)
