@@ -105,7 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--front-increment", type=float, default=None, metavar="X",
                    help="wanted largest change of phi per mechanics/damage step, the "
                         f"control of the time error (default {DEFAULTS.front_increment:g}; "
-                        "docs/accuracy.md)")
+                        "docs/accuracy.md); of a scene file, replaces its "
+                        "solver.front_increment")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="material parameter override, e.g. --set G_c=1.0 (repeatable; "
                         "ngcryo list --params)")
@@ -361,8 +362,7 @@ def _case_or_scene_file(cases):
 def _refuse_case_options(args) -> None:
     """Options of the registered cases that a scene file sets itself."""
     for key, flag in (("mesh_size", "--mesh-size"), ("substep", "--substep"),
-                      ("damage_increment", "--damage-increment"),
-                      ("front_increment", "--front-increment"), ("grading", "--grading"),
+                      ("damage_increment", "--damage-increment"), ("grading", "--grading"),
                       ("history_energy", "--history-energy")):
         if getattr(args, key) is not None:
             raise ValueError(f"{flag}: not for a scene file ({args.case}); set it in the file "
@@ -411,7 +411,8 @@ def _run(args) -> int:
         from .scene_file import load_scene
 
         case = load_scene(args.case, end_time=options["end_time"], dt=options["dt"],
-                          overrides=options["set"])
+                          overrides=options["set"],
+                          front_increment=options.get("front_increment"))
     else:
         case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
                          options["set"], options.get("substep"),

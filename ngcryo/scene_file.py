@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import geometry
-from .cases import CASE_MATERIAL, Case, PiecewiseLinear
+from .cases import CASE_MATERIAL, Case, PiecewiseLinear, with_time_resolution
 from .parameters import Material, representative_cases, sent_validation, solidification_validation
 from .scene import PHYSICS, Convection, DisplacementBC, Pin
 from .user_scene import (
@@ -78,7 +78,8 @@ _INITIAL = ("T", "phi", "d", "seed")
 _SEED = SEED_KEYS
 _TIMING = ("end_time", "end_tau", "dt", "output_times", "output_tau", "reference_length")
 _OUTPUTS = ("line", "probe", "lines", "probes", "vtk_times", "slices")
-_SOLVER = ("recipe", "substep", "damage_increment", "history_energy", "linear_solver")
+_SOLVER = ("recipe", "substep", "damage_increment", "front_increment", "history_energy",
+           "linear_solver")
 #: the values of ``solver.history_energy`` (``Scene.history_energy``)
 HISTORY_ENERGIES = ("pressure", "displacement")
 _CAD = (".step", ".stp", ".iges", ".igs", ".brep")
@@ -124,8 +125,9 @@ class _Reader:
         return table
 
     def number(self, table, key, entry, *, default=None,
-               required=False, low=None, low_open=False, integer=False):
-        """A finite number (int or float, not a bool) from ``table[key]``, or ``default``."""
+               required=False, low=None, low_open=False, integer=False, high=None):
+        """A finite number (int or float, not a bool) from ``table[key]``, or ``default``;
+        ``low`` (exclusive with ``low_open``) and ``high`` (inclusive) bound it."""
         where = f"{entry}.{key}" if entry else key
         if key not in table:
             if required:
@@ -137,9 +139,13 @@ class _Reader:
             ok = isinstance(v, int) and not isinstance(v, bool)
         if ok and low is not None:
             ok = v > low if low_open else v >= low
+        if ok and high is not None:
+            ok = v <= high
         if not ok:
             what = "an integer" if integer else "a finite number"
             bound = "" if low is None else f" {'>' if low_open else '>='} {low:g}"
+            if low is not None and high is not None:
+                bound = f" in {'(' if low_open else '['}{low:g}, {high:g}]"
             self.fail(where, v, f"must be {what}{bound}")
         return v
 
@@ -300,15 +306,16 @@ def _evaluate(node):
 
 # -- the loader ----------------------------------------------------------------------------
 #: run options :func:`load_scene` replaces in a file (besides the material parameters)
-RUN_OPTIONS = ("mesh_size", "dt", "end_time", "substep", "damage_increment", "refine",
-               "grading", "quarter", "history_energy")
+RUN_OPTIONS = ("mesh_size", "dt", "end_time", "substep", "damage_increment", "front_increment",
+               "refine", "grading", "quarter", "history_energy")
 
 
 def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | None = None,
                overrides: dict | None = None, mesh_size: float | None = None,
                substep: float | None = None, damage_increment: float | None = None,
                refine: int | None = None, grading: float | None = None,
-               quarter: bool | None = None, history_energy: str | None = None) -> Case:
+               quarter: bool | None = None, history_energy: str | None = None,
+               front_increment: float | None = None) -> Case:
     """Read the scene file ``path`` (TOML) into a :class:`~ngcryo.cases.Case`.
 
     Args:
@@ -321,6 +328,8 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
             cells per side, else ``geometry.maxh`` (not for a Gmsh mesh, read as meshed).
         substep: replaces ``solver.substep`` (``solver.recipe = "cases"`` only).
         damage_increment: replaces ``solver.damage_increment`` (the same).
+        front_increment: replaces ``solver.front_increment`` (the same): the wanted
+            largest change of phi per mechanics/damage step, in (0, 1].
         refine: replaces ``geometry.refine``: every cell split that many times (h / 2^refine,
             the grading kept, a curved boundary re-curved); an int >= 0. The step controls
             are not scaled with it (:func:`ngcryo.case_runner.make_case` does that).
@@ -343,7 +352,8 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
                             mesh_size=mesh_size, substep=substep,
                             damage_increment=damage_increment, refine=refine,
                             grading=grading, quarter=quarter,
-                            history_energy=history_energy))
+                            history_energy=history_energy,
+                            front_increment=front_increment))
 
 
 def check_scene(path: str | Path, **options) -> dict:
@@ -372,7 +382,7 @@ def _digest(path: Path) -> str:
 
 def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, substep=None,
            damage_increment=None, refine=None, grading=None, quarter=None,
-           history_energy=None) -> dict:
+           history_energy=None, front_increment=None) -> dict:
     """Every check that needs no mesh; the parts :func:`_assemble` builds the case of."""
     path = Path(path)
     if not path.is_file():
@@ -384,7 +394,7 @@ def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, subs
         raise ValueError(f"{path.name}: not valid TOML: {err}") from err
     r = _Reader(path)
     r.keys(data, _TOP, "")
-    size_key = _options(r, data, mesh_size, substep, damage_increment)
+    size_key = _options(r, data, mesh_size, substep, damage_increment, front_increment)
     _geometry_options(r, data, refine, grading, quarter)
     if history_energy is not None:
         solver = data.get("solver", {})
@@ -414,7 +424,7 @@ def _parse(path, *, end_time=None, dt=None, overrides=None, mesh_size=None, subs
             "size_key": size_key, "files": files}
 
 
-def _options(r, data, mesh_size, substep, damage_increment):
+def _options(r, data, mesh_size, substep, damage_increment, front_increment):
     """Put the run options into the file's tables (checked there as the file's own
     entries); returns the geometry entry ``mesh_size`` replaces, or None."""
     g = data.get("geometry")
@@ -429,12 +439,13 @@ def _options(r, data, mesh_size, substep, damage_increment):
                    "Gmsh mesh is read as meshed); allowed: a built-in shape or a CAD file")
         data["geometry"] = {**g, key: mesh_size}
     solver = data.get("solver", {})
-    for option, value in (("substep", substep), ("damage_increment", damage_increment)):
+    for option, value in (("substep", substep), ("damage_increment", damage_increment),
+                          ("front_increment", front_increment)):
         if value is None:
             continue
         if not isinstance(solver, dict) or solver.get("recipe", "cases") != "cases":
-            r.fail(option, value, "replaces solver.substep / solver.damage_increment of "
-                   "solver.recipe = 'cases' only; the file has "
+            r.fail(option, value, "replaces solver.substep / solver.damage_increment / "
+                   "solver.front_increment of solver.recipe = 'cases' only; the file has "
                    f"recipe = {solver.get('recipe') if isinstance(solver, dict) else solver!r}")
         solver = {**solver, option: value}
         data["solver"] = solver
@@ -621,6 +632,10 @@ def _assemble(p: dict) -> Case:
         vtk_times=p["outputs"]["vtk_times"], slices=p["outputs"]["slices"],
         extra={"scene_file": str(path.resolve())},
         where=lambda message: f"{path.name}: {message}")
+    if solver["front_increment"] is not None and "phi" in case.scene.time_step.target_change:
+        # the recipe's front increment (checked in _solver); a step control without one
+        # (recipe = "default", no damage) has none to replace, as for damage_increment
+        with_time_resolution(case, front_increment=solver["front_increment"])
     if solver["history_energy"] is not None:  # (checked in _solver)
         case.scene = dataclasses.replace(case.scene, history_energy=solver["history_energy"])
     case.scene = _with_linear_solvers(case.scene, solver["linear_solver"], r.fail)
@@ -1032,4 +1047,6 @@ def _solver(r, s):
             "linear_solver": _linear_solver(r, s.get("linear_solver", {})),
             "substep": r.number(s, "substep", "solver", low=0, low_open=True),
             "damage_increment": r.number(s, "damage_increment", "solver", low=0,
-                                         low_open=True)}
+                                         low_open=True),
+            "front_increment": r.number(s, "front_increment", "solver", low=0,
+                                        low_open=True, high=1)}

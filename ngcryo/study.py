@@ -116,6 +116,8 @@ RUN_PARAMETERS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "substep": ("positive", ALL_CASES, "largest (T, phi) substep [s] (default 0.04)"),
     "damage_increment": ("fraction", ALL_CASES,
                          "wanted largest change of d per step (default 0.005)"),
+    "front_increment": ("fraction", ALL_CASES,
+                        "wanted largest change of phi per mechanics/damage step (default 0.2)"),
     "period": ("positive", _taking("period"), "freeze-thaw period [s] of case3"),
     "boundary_temperature": ("positive", _taking("boundary_temperature"),
                              "constant boundary temperature [K] (default 193 K)"),
@@ -157,7 +159,8 @@ log = logging.getLogger("ngcryo")
 SEARCH_OPTIONS = ("axis", "metric", "below", "bracket", "scale", "rtol", "max_rounds", "points")
 STUDY_KEYS = ("name", "description", "case", "scene", "fixed", "axes", "metrics", "search")
 #: parameters a scene base takes besides the material ones (ngcryo.scene_file.RUN_OPTIONS)
-SCENE_PARAMETERS = ("mesh_size", "dt", "end_time", "substep", "damage_increment")
+SCENE_PARAMETERS = ("mesh_size", "dt", "end_time", "substep", "damage_increment",
+                    "front_increment")
 
 
 class StudyError(ValueError):
@@ -291,7 +294,8 @@ def build_case(inputs: dict, scene_path: str | Path | None = None):
                                                   inputs["cooling_rate"], inputs["hold_time"])
     return make_case(name, inputs.get("mesh_size"), inputs.get("dt"), inputs.get("end_time"), kw,
                      inputs.get("substep"), inputs.get("damage_increment"),
-                     grading=inputs.get("grading"))
+                     grading=inputs.get("grading"),
+                     front_increment=inputs.get("front_increment"))
 
 
 def _one_line(err) -> str:

@@ -110,6 +110,9 @@ INPROCESS_CASES = [
     ("damage increment 0", ["--damage-increment", "0"], [r"damage_increment = 0\.0",
                                                           r"\(0, 1\]"]),
     ("damage increment inf", ["--damage-increment", "inf"], [r"damage_increment = inf"]),
+    ("front increment 0", ["--front-increment", "0"], [r"front_increment = 0\.0",
+                                                        r"\(0, 1\]"]),
+    ("front increment 1.5", ["--front-increment", "1.5"], [r"front_increment = 1\.5"]),
     ("checkpoint every 0", ["--checkpoint-every", "0"], [r"--checkpoint-every 0", r">= 1"]),
     ("checkpoint wall < 0", ["--checkpoint-wall", "-1"], [r"--checkpoint-wall -1\.0"]),
 ]

@@ -195,6 +195,9 @@ BAD = [
      ["boundary.top.temperature = '193 + q'", "unknown name 'q'"]),
     (GOOD + "[outputs]\nprobe = [0.0, 0.0, 0.0]\n", ["outputs.probe = [0.0, 0.0, 0.0]",
                                                    "2D geometry"]),
+    *[(GOOD + f"[solver]\nfront_increment = {value}\n",
+       [f"solver.front_increment = {shown}", "must be a finite number in (0, 1]"])
+      for value, shown in (("0", "0"), ("1.5", "1.5"), ('"0.2"', "'0.2'"))],
 ]
 
 
@@ -238,6 +241,10 @@ BAD_OPTIONS = [
      ["timing.end_tau = 0.1", "needs timing.reference_length"]),
     (GOOD.replace("end_time = 1.0", "end_time = 1.0\nend_tau = 0.1"), {},
      ["timing", "end_time [s] or end_tau"]),
+    (GOOD, dict(front_increment=1.5), ["solver.front_increment = 1.5", "in (0, 1]"]),
+    (GOOD, dict(front_increment=0.0), ["solver.front_increment = 0.0", "in (0, 1]"]),
+    (GOOD + '[solver]\nrecipe = "default"\n', dict(front_increment=0.1),
+     ["front_increment = 0.1", "solver.recipe = 'cases' only", "recipe = 'default'"]),
 ]
 
 
@@ -273,6 +280,20 @@ def test_geometry_options_of_a_scene_file(tmp_path):
     text = GOOD.replace("end_time = 1.0", "end_tau = 0.01\nreference_length = 0.01")
     case = load_scene(_write(tmp_path, text, "b.toml"), overrides={"K_R": 2.0})
     assert case.scene.end_time == 0.01 * case.t_R and case.t_R == pytest.approx(85.5)
+
+
+def test_front_increment_sets_the_step_controls_phi_target(tmp_path):
+    """solver.front_increment is the step control's target change of phi (everything else
+    of the step control kept); load_scene(front_increment=...) replaces the file's; a file
+    without it, and the shipped case1, keep the recipe's 0.2."""
+    base = load_scene(_write(tmp_path, GOOD, "a.toml")).scene.time_step
+    assert base.target_change == {"d": cases.DEFAULTS.damage_increment, "phi": 0.2}
+    path = _write(tmp_path, GOOD + "[solver]\nfront_increment = 0.1\n", "b.toml")
+    fine = load_scene(path).scene.time_step
+    assert fine == dataclasses.replace(base, target_change={**base.target_change, "phi": 0.1})
+    assert load_scene(path, front_increment=0.05).scene.time_step.target_change["phi"] == 0.05
+    shipped = load_scene(CASE1, mesh_size=4, end_time=0.1).scene.time_step
+    assert shipped.target_change["phi"] == cases.DEFAULTS.front_increment == 0.2
 
 
 def test_unknown_boundary_of_a_gmsh_mesh(tmp_path):
@@ -404,6 +425,36 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["ngcryo: error: bad.toml: geometry.n = 0: must be an integer >= 1"]
+
+
+def test_cli_front_increment_reaches_a_scene_file(tmp_path, monkeypatch, capsys):
+    """``ngcryo run FILE.toml --front-increment X`` replaces solver.front_increment (and is
+    a recorded run option); a bad value is exit 2 with its one line, before any mesh."""
+    import ngcryo.case_runner as runner
+    from ngcryo.cli import main
+
+    ran = []
+    monkeypatch.setattr(runner, "run_case", lambda case, out, **kw: ran.append(
+        (case, kw["options"])) or {"status": "ok"})
+    path = _write(tmp_path, GOOD + "[solver]\nfront_increment = 0.1\n", "f.toml")
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--json",
+                 "--front-increment", "0.3"]) == 0
+    case, options = ran[0]
+    assert case.scene.time_step.target_change["phi"] == 0.3
+    assert options["front_increment"] == 0.3
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
+    assert ran[1][0].scene.time_step.target_change["phi"] == 0.1
+    assert "front_increment" not in ran[1][1]
+    capsys.readouterr()
+    built = []
+    monkeypatch.setitem(sf._BUILDERS, "square",
+                        lambda **kw: built.append(kw) or square_mesh(**kw))
+    assert main(["run", str(path), "--out", str(tmp_path / "bad"),
+                 "--front-increment", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["ngcryo: error: f.toml: solver.front_increment = 0.0: must be a finite "
+                   "number in (0, 1]"]
+    assert not built and len(ran) == 2
 
 
 def test_cli_names_the_shipped_scenes():

@@ -53,6 +53,10 @@ BAD = [
     ("[fixed]\nsubstep = -0.01\n", r"fixed.substep = -0.01: must be > 0"),
     ("[axes]\ndamage_increment = [0.001, 2.0]\n",
      r"axes.damage_increment = 2.0: must be in \(0, 1\]"),
+    ("[axes]\nfront_increment = [0.1, 1.5]\n",
+     r"axes.front_increment = 1.5: must be in \(0, 1\]"),
+    ('[fixed]\nfront_increment = "fine"\n',
+     r"fixed.front_increment = 'fine' \(str\): must be a finite real number"),
     ('case = "case3"\n[fixed]\ncooling_rate = 10.0\n',
      r"cooling_rate applies to case1, case2 only, not to case3"),
     ("[fixed]\nT_cold = 200.0\n", r"need cooling_rate"),
@@ -341,3 +345,21 @@ def test_time_resolution_is_a_run_input_only_when_given(tmp_path):
     scene = build_case(fine.inputs).scene
     assert scene.substep == 0.005 and scene.time_step.target_change["d"] == 0.001
     assert build_case(plain.inputs).scene.substep == THERMAL_SUBSTEP  # the case's default
+
+
+def test_front_increment_axis_reaches_the_step_control():
+    """A ``front_increment`` axis of two values: two points whose inputs carry them and
+    whose cases' step control has them as the target change of phi; without it the input
+    is absent and the case keeps the recipe's 0.2."""
+    from ngcryo.cases import FRONT_INCREMENT
+
+    runs = Study("case1", fixed={"mesh_size": 4, "end_time": 0.1},
+                 axes={"front_increment": [0.1, 0.05]}).runs()
+    assert [r.inputs["front_increment"] for r in runs] == [0.1, 0.05]
+    assert len({r.hash for r in runs}) == 2
+    for run in runs:
+        phi = build_case(run.inputs).scene.time_step.target_change["phi"]
+        assert phi == run.inputs["front_increment"]
+    plain = Study("case1", fixed={"mesh_size": 4, "end_time": 0.1}).runs()[0]
+    assert "front_increment" not in plain.inputs
+    assert build_case(plain.inputs).scene.time_step.target_change["phi"] == FRONT_INCREMENT

@@ -11,7 +11,7 @@ import ngcryo
 import ngcryo.scene_file as sf
 from ngcryo.cli import main
 from ngcryo.geometry import square_mesh
-from ngcryo.study import Study, StudyError, latest_results
+from ngcryo.study import Study, StudyError, build_case, latest_results
 
 SCENE = """name = "tiny"
 [geometry]
@@ -93,7 +93,10 @@ BAD = [
     ('scene = "scenes/tiny.toml"\ncase = "case1"\n', "give one base"),
     ('scene = "scenes/tiny.toml"\n[fixed]\ncooling_rate = 10.0\n',
      ("fixed.cooling_rate: not for a scene base (scenes/tiny.toml), which sets it in its "
-      "file; allowed: mesh_size, dt, end_time, substep, damage_increment and the material")),
+      "file; allowed: mesh_size, dt, end_time, substep, damage_increment, front_increment and "
+      "the material")),
+    ('scene = "scenes/tiny.toml"\n[axes]\nfront_increment = [0.1, 1.5]\n',
+     "axes.front_increment = 1.5: must be in (0, 1]"),
     ('scene = "scenes/tiny.toml"\n[axes]\nmesh_size = [4, 2.5]\n',
      "axes.mesh_size = 2.5: must be an integer >= 1 (geometry.n, cells per side"),
     ('scene = "scenes/tiny.toml"\n[axes]\nG_c = [1.0, -1.0]\n',
@@ -132,3 +135,22 @@ def test_a_shipped_scene_by_name_and_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fixed.period: not for a scene base" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_front_increment_axis_of_a_scene_base(tmp_path):
+    """A ``front_increment`` axis over a scene file: two points whose inputs carry the
+    values, each loaded with it as the step control's target change of phi (replacing the
+    file's solver.front_increment); a point without it keeps the file's."""
+    scene = SCENE + "[solver]\nfront_increment = 0.15\n"
+    study = ('scene = "scenes/tiny.toml"\n[fixed]\nmesh_size = 4\n'
+             "[axes]\nfront_increment = [0.1, 0.05]\n")
+    runs = Study.from_toml(_folder(tmp_path, scene, study)).runs()
+    assert [r.inputs for r in runs] == [
+        {"front_increment": v, "mesh_size": 4, "scene": "scenes/tiny.toml"} for v in (0.1, 0.05)]
+    assert len({r.hash for r in runs}) == 2
+    for run in runs:
+        phi = build_case(run.inputs, run.scene_path).scene.time_step.target_change["phi"]
+        assert phi == run.inputs["front_increment"]
+    plain = Study(scene=str(tmp_path / "scenes" / "tiny.toml"), fixed={"mesh_size": 4}).runs()[0]
+    assert "front_increment" not in plain.inputs
+    assert build_case(plain.inputs, plain.scene_path).scene.time_step.target_change["phi"] == 0.15

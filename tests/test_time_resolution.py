@@ -189,3 +189,4 @@ def test_stated_defaults_are_the_cases_values():
         assert stated in RUN_PARAMETERS[name][2], name
         assert stated in help_text, name
     assert f"(default {FRONT_INCREMENT:g};" in help_text
+    assert f"(default {FRONT_INCREMENT:g})" in RUN_PARAMETERS["front_increment"][2]
