@@ -21,6 +21,9 @@ from pathlib import Path
 __all__ = ["main"]
 
 log = logging.getLogger("ngcryo")
+#: ``run``'s time-resolution options, the same for a case and a scene file (``make_case``,
+#: ``load_scene``); recorded in the checkpoint only when given
+STEP_CONTROLS = ("substep", "damage_increment", "front_increment")
 
 DESCRIPTION = ("Coupled freezing, finite-deformation mechanics and phase-field damage for "
                "cryopreservation: the representative cases, validations, convergence "
@@ -98,10 +101,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--substep", type=float, default=None, metavar="H",
                    help=f"largest (T, phi) substep [s] (default {DEFAULTS.substep:g}, at most "
                         "dt); smaller for a time-converged max d at fine meshes "
-                        "(docs/cases.md)")
+                        "(docs/cases.md); of a scene file, replaces its solver.substep")
     r.add_argument("--damage-increment", type=float, default=None, metavar="X",
                    help="wanted largest change of d per step (default "
-                        f"{DEFAULTS.damage_increment:g})")
+                        f"{DEFAULTS.damage_increment:g}); of a scene file, replaces its "
+                        "solver.damage_increment")
     r.add_argument("--front-increment", type=float, default=None, metavar="X",
                    help="wanted largest change of phi per mechanics/damage step, the "
                         f"control of the time error (default {DEFAULTS.front_increment:g}; "
@@ -361,8 +365,7 @@ def _case_or_scene_file(cases):
 
 def _refuse_case_options(args) -> None:
     """Options of the registered cases that a scene file sets itself."""
-    for key, flag in (("mesh_size", "--mesh-size"), ("substep", "--substep"),
-                      ("damage_increment", "--damage-increment"), ("grading", "--grading"),
+    for key, flag in (("mesh_size", "--mesh-size"), ("grading", "--grading"),
                       ("history_energy", "--history-energy")):
         if getattr(args, key) is not None:
             raise ValueError(f"{flag}: not for a scene file ({args.case}); set it in the file "
@@ -390,8 +393,7 @@ def _run(args) -> int:
                          "(0: no time-based checkpoints)")
     options = {"case": args.case, "mesh_size": size, "dt": args.dt, "end_time": args.end_time,
                "set": overrides}
-    for key in ("substep", "damage_increment", "front_increment"):  # only when given:
-        # older checkpoints agree
+    for key in STEP_CONTROLS:  # only when given: older checkpoints agree
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     if args.refine:
@@ -407,18 +409,18 @@ def _run(args) -> int:
         out = args.resume
     else:
         out = args.out or f"results/{Path(args.case).stem if scene_file else args.case}"
+    steps = {key: options.get(key) for key in STEP_CONTROLS}  # the given or stored ones
     if scene_file:
         from .scene_file import load_scene
 
         case = load_scene(args.case, end_time=options["end_time"], dt=options["dt"],
-                          overrides=options["set"],
-                          front_increment=options.get("front_increment"))
+                          overrides=options["set"], **steps)
     else:
         case = make_case(args.case, options["mesh_size"], options["dt"], options["end_time"],
-                         options["set"], options.get("substep"),
-                         options.get("damage_increment"), options.get("refine", 0),
-                         options.get("history_energy"), options.get("grading"),
-                         options.get("quarter"), options.get("front_increment"))
+                         options["set"], refine=options.get("refine", 0),
+                         history_energy=options.get("history_energy"),
+                         grading=options.get("grading"), quarter=options.get("quarter"),
+                         **steps)
     wall = args.checkpoint_wall
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import geometry
-from .cases import CASE_MATERIAL, Case, PiecewiseLinear, with_time_resolution
+from .cases import CASE_MATERIAL, Case, PiecewiseLinear
 from .parameters import Material, representative_cases, sent_validation, solidification_validation
 from .scene import PHYSICS, Convection, DisplacementBC, Pin
 from .user_scene import (
@@ -327,7 +327,8 @@ def load_scene(path: str | Path, *, end_time: float | None = None, dt: float | N
         mesh_size: replaces the file's mesh size: ``geometry.n`` of a square given by its
             cells per side, else ``geometry.maxh`` (not for a Gmsh mesh, read as meshed).
         substep: replaces ``solver.substep`` (``solver.recipe = "cases"`` only).
-        damage_increment: replaces ``solver.damage_increment`` (the same).
+        damage_increment: replaces ``solver.damage_increment`` (the same): the wanted
+            largest change of d per mechanics/damage step, in (0, 1].
         front_increment: replaces ``solver.front_increment`` (the same): the wanted
             largest change of phi per mechanics/damage step, in (0, 1].
         refine: replaces ``geometry.refine``: every cell split that many times (h / 2^refine,
@@ -627,15 +628,12 @@ def _assemble(p: dict) -> Case:
         displacement=boundary["displacement"], pins=pins, initial=init, seed=seed,
         output_times=output_times, t_R=t_R, name=name, description=p["description"],
         recipe=solver["recipe"], substep=solver["substep"],
-        damage_increment=solver["damage_increment"], line=line, probe=probe,
+        damage_increment=solver["damage_increment"],
+        front_increment=solver["front_increment"], line=line, probe=probe,
         lines=p["outputs"]["lines"], probes=p["outputs"]["probes"],
         vtk_times=p["outputs"]["vtk_times"], slices=p["outputs"]["slices"],
         extra={"scene_file": str(path.resolve())},
         where=lambda message: f"{path.name}: {message}")
-    if solver["front_increment"] is not None and "phi" in case.scene.time_step.target_change:
-        # the recipe's front increment (checked in _solver); a step control without one
-        # (recipe = "default", no damage) has none to replace, as for damage_increment
-        with_time_resolution(case, front_increment=solver["front_increment"])
     if solver["history_energy"] is not None:  # (checked in _solver)
         case.scene = dataclasses.replace(case.scene, history_energy=solver["history_energy"])
     case.scene = _with_linear_solvers(case.scene, solver["linear_solver"], r.fail)
@@ -1047,6 +1045,6 @@ def _solver(r, s):
             "linear_solver": _linear_solver(r, s.get("linear_solver", {})),
             "substep": r.number(s, "substep", "solver", low=0, low_open=True),
             "damage_increment": r.number(s, "damage_increment", "solver", low=0,
-                                         low_open=True),
+                                         low_open=True, high=1),
             "front_increment": r.number(s, "front_increment", "solver", low=0,
                                         low_open=True, high=1)}

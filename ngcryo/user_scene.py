@@ -67,6 +67,7 @@ def freezing_scene(mesh: Mesh, *, end_time: float, material: Material | None = N
                    reference_length: float | None = None, name: str = "scene",
                    description: str = "", recipe: str = "cases",
                    substep: float | None = None, damage_increment: float | None = None,
+                   front_increment: float | None = None,
                    line: tuple | None = None, probe: tuple | None = None,
                    lines: dict | None = None, probes: dict | None = None,
                    vtk_times: tuple | list | None = None,
@@ -105,8 +106,14 @@ def freezing_scene(mesh: Mesh, *, end_time: float, material: Material | None = N
         description: a line for its summary.
         recipe: ``"cases"`` (default): the representative cases' step control and solvers;
             ``"default"``: the plain defaults of :class:`~ngcryo.scene.Scene`.
-        substep: the cases' largest (T, phi) substep [s] (``recipe="cases"`` only).
-        damage_increment: the wanted largest change of d per step (the same).
+        substep: the cases' largest (T, phi) substep [s] (``recipe="cases"`` only;
+            default ``ngcryo.cases.DEFAULTS.substep``, 0.04 s, at most ``dt``).
+        damage_increment: the wanted largest change of d per mechanics/damage step, in
+            (0, 1] (the same; default ``DEFAULTS.damage_increment``, 0.005).
+        front_increment: the wanted largest change of phi per mechanics/damage step, in
+            (0, 1] (the same; default ``DEFAULTS.front_increment``, 0.2): it controls the
+            time error of the damage (docs/accuracy.md, "Time convergence"). Without
+            damage among the physics there is no such step control to set.
         line: the profile line (two points; default along X_1 through the middle of the
             bounding box).
         lines: named further lines, name -> (p0, p1).
@@ -142,15 +149,16 @@ def freezing_scene(mesh: Mesh, *, end_time: float, material: Material | None = N
         _fail("dt", dt, f"must be a number of seconds in (0, end_time = {end_time:g}]")
     if recipe not in RECIPES:
         _fail("recipe", recipe, f"allowed: {', '.join(map(repr, RECIPES))}")
-    for label, value, top in (("substep", substep, dt), ("damage_increment",
-                                                         damage_increment, 1.0)):
+    for label, value, top, what in (
+            ("substep", substep, dt, "dt"),
+            ("damage_increment", damage_increment, 1.0, "a change of d"),
+            ("front_increment", front_increment, 1.0, "a change of phi")):
         if value is None:
             continue
         if recipe != "cases":
             _fail(label, value, "only with recipe = 'cases'")
         if not (_finite(value) and 0 < value <= top):
-            _fail(label, value, f"must be a number in (0, {top:g}]" + (
-                " (dt)" if label == "substep" else " (a change of d)"))
+            _fail(label, value, f"must be a number in (0, {top:g}] ({what})")
     for label, value in (("temperature", temperature), ("convection", convection),
                          ("heat_flux", heat_flux), ("initial", initial),
                          ("lines", lines), ("probes", probes)):
@@ -189,7 +197,7 @@ def freezing_scene(mesh: Mesh, *, end_time: float, material: Material | None = N
         displacement=displacement, pins=pins, initial=initial, seed=seed,
         output_times=times, t_R=t_R, name=name, description=description, recipe=recipe,
         substep=substep, damage_increment=damage_increment,
-        line=outputs["line"], probe=outputs["probe"], lines=outputs["lines"],
+        front_increment=front_increment, line=outputs["line"], probe=outputs["probe"], lines=outputs["lines"],
         probes=outputs["probes"],
         vtk_times=None if vtk is None else tuple(sorted(vtk)), slices=slices,
         where=lambda message: f"{_NAME}: {message.removeprefix('Scene.')}")
@@ -363,18 +371,17 @@ def auto_pins(mesh) -> list[Pin]:
     return pins
 
 
-def recipe_keywords(recipe, physics, dt, substep=None, damage_increment=None) -> dict:
+def recipe_keywords(recipe, physics, dt, substep=None, damage_increment=None,
+                    front_increment=None) -> dict:
     """Scene keywords of the solver recipe: the representative cases'
     (:data:`ngcryo.cases.DEFAULTS`, multirate (T, phi) substeps where mechanics or damage
-    follow; ``substep`` and ``damage_increment`` replace its values) or, for
-    ``"default"``, none (the Scene defaults)."""
+    follow; ``substep``, ``damage_increment`` and ``front_increment`` replace its values,
+    None keeps them) or, for ``"default"``, none (the Scene defaults)."""
     if recipe == "default":
         return {}
-    d = DEFAULTS
-    if damage_increment is not None:
-        d = replace(d, damage_increment=float(damage_increment))
-    if substep is not None:
-        d = replace(d, substep=float(substep))
+    d = replace(DEFAULTS, **{key: float(value) for key, value in (
+        ("substep", substep), ("damage_increment", damage_increment),
+        ("front_increment", front_increment)) if value is not None})
     kw = {"groups": d.groups, "newton": d.newton, "staggered": d.staggered}
     if "mechanics" in physics:
         kw["newton_by_field"] = {"mechanics": d.mechanics_newton}
@@ -422,7 +429,8 @@ def _with_kinks(times, values, end, vtk_times=()) -> tuple:
 def build_case(*, mesh, material, physics, end_time, dt, temperature, convection, heat_flux,
                displacement, pins, initial, seed, output_times, t_R, name, description,
                recipe, substep, damage_increment, line, probe, lines, probes, vtk_times,
-               slices, extra: dict | None = None, where=lambda message: message) -> Case:
+               slices, front_increment=None, extra: dict | None = None,
+               where=lambda message: message) -> Case:
     """The Case of checked arguments (:func:`freezing_scene`, a scene file's entries):
     automatic pins, the seed layer, T = T_m by default, the landing times, the solver
     recipe, the validated Scene (a ``ValueError`` of ``Scene.validate`` re-raised with
@@ -452,7 +460,7 @@ def build_case(*, mesh, material, physics, end_time, dt, temperature, convection
                   displacement=displacement, pins=tuple(pins), initial=init,
                   output_times=landing, name=name,
                   **recipe_keywords(recipe, physics if _is_list(physics) else (), dt,
-                                    substep, damage_increment))
+                                    substep, damage_increment, front_increment))
     try:
         scene.validate()
     except ValueError as err:

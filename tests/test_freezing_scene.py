@@ -118,6 +118,16 @@ def _square():
     return square_mesh(L_R, n=2)
 
 
+def test_front_increment_is_the_step_controls_phi_target():
+    """``front_increment`` is the step control's target change of phi, everything else of
+    the cases' step control kept; left out, the cases' 0.2 (``DEFAULTS.front_increment``)."""
+    plain = nc.freezing_scene(_square(), end_time=1.0).scene.time_step
+    assert plain.target_change["phi"] == nc.cases.DEFAULTS.front_increment == 0.2
+    fine = nc.freezing_scene(_square(), end_time=1.0, front_increment=0.05).scene.time_step
+    assert fine == dataclasses.replace(plain, target_change={**plain.target_change,
+                                                             "phi": 0.05})
+
+
 #: keyword arguments with one bad entry, and what the one-line message must contain
 BAD = [
     ({"mesh": "organ.msh"}, ["mesh = 'organ.msh'", "ngsolve.Mesh"]),
@@ -126,6 +136,9 @@ BAD = [
     ({"dt": 5.0}, ["dt = 5.0", "(0, end_time = 1]"]),
     ({"recipe": "fast"}, ["recipe = 'fast'", "'cases', 'default'"]),
     ({"recipe": "default", "substep": 0.01}, ["substep = 0.01", "recipe = 'cases'"]),
+    ({"front_increment": 1.5}, ["front_increment = 1.5", "(0, 1] (a change of phi)"]),
+    ({"recipe": "default", "front_increment": 0.1},
+     ["front_increment = 0.1", "recipe = 'cases'"]),
     ({"seed": {"boundaries": "tpo", "thickness": 2e-4}},
      ["seed['boundaries'] = 'tpo'", "matches no boundary", "'top'"]),
     ({"seed": {"thickness": -1e-4}}, ["seed['thickness'] = -0.0001", "> 0"]),

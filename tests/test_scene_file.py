@@ -195,8 +195,9 @@ BAD = [
      ["boundary.top.temperature = '193 + q'", "unknown name 'q'"]),
     (GOOD + "[outputs]\nprobe = [0.0, 0.0, 0.0]\n", ["outputs.probe = [0.0, 0.0, 0.0]",
                                                    "2D geometry"]),
-    *[(GOOD + f"[solver]\nfront_increment = {value}\n",
-       [f"solver.front_increment = {shown}", "must be a finite number in (0, 1]"])
+    *[(GOOD + f"[solver]\n{key} = {value}\n",
+       [f"solver.{key} = {shown}", "must be a finite number in (0, 1]"])
+      for key in ("damage_increment", "front_increment")
       for value, shown in (("0", "0"), ("1.5", "1.5"), ('"0.2"', "'0.2'"))],
 ]
 
@@ -242,6 +243,7 @@ BAD_OPTIONS = [
     (GOOD.replace("end_time = 1.0", "end_time = 1.0\nend_tau = 0.1"), {},
      ["timing", "end_time [s] or end_tau"]),
     (GOOD, dict(front_increment=1.5), ["solver.front_increment = 1.5", "in (0, 1]"]),
+    (GOOD, dict(damage_increment=1.5), ["solver.damage_increment = 1.5", "in (0, 1]"]),
     (GOOD, dict(front_increment=0.0), ["solver.front_increment = 0.0", "in (0, 1]"]),
     (GOOD + '[solver]\nrecipe = "default"\n', dict(front_increment=0.1),
      ["front_increment = 0.1", "solver.recipe = 'cases' only", "recipe = 'default'"]),
@@ -427,34 +429,56 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path, capsys):
     assert err == ["ngcryo: error: bad.toml: geometry.n = 0: must be an integer >= 1"]
 
 
-def test_cli_front_increment_reaches_a_scene_file(tmp_path, monkeypatch, capsys):
-    """``ngcryo run FILE.toml --front-increment X`` replaces solver.front_increment (and is
-    a recorded run option); a bad value is exit 2 with its one line, before any mesh."""
+#: ``ngcryo run FILE.toml``'s time-resolution options: the flag, the file's value, the
+#: command line's, a bad value and its one line, where the Scene holds it
+STEP_OPTIONS = [
+    ("--substep", "substep", 0.02, 0.01, "0", "must be a finite number > 0",
+     lambda scene: scene.substep),
+    ("--damage-increment", "damage_increment", 0.01, 0.002, "1.5",
+     "must be a finite number in (0, 1]", lambda scene: scene.time_step.target_change["d"]),
+    ("--front-increment", "front_increment", 0.1, 0.3, "0",
+     "must be a finite number in (0, 1]", lambda scene: scene.time_step.target_change["phi"]),
+]
+
+
+@pytest.mark.parametrize("flag, key, in_file, given, bad, allowed, held", STEP_OPTIONS,
+                         ids=[o[1] for o in STEP_OPTIONS])
+def test_cli_step_controls_reach_a_scene_file(tmp_path, monkeypatch, capsys, flag, key,
+                                              in_file, given, bad, allowed, held):
+    """``ngcryo run FILE.toml --substep / --damage-increment / --front-increment X``
+    replaces the file's solver entry (and is a recorded run option); a resumed run takes
+    the stored value and refuses another; a bad value is exit 2 with its one line, before
+    any mesh. Nothing is simulated."""
     import ngcryo.case_runner as runner
+    import ngcryo.checkpoint as checkpoint
     from ngcryo.cli import main
 
     ran = []
     monkeypatch.setattr(runner, "run_case", lambda case, out, **kw: ran.append(
         (case, kw["options"])) or {"status": "ok"})
-    path = _write(tmp_path, GOOD + "[solver]\nfront_increment = 0.1\n", "f.toml")
-    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--json",
-                 "--front-increment", "0.3"]) == 0
+    path = _write(tmp_path, GOOD + f"[solver]\n{key} = {in_file}\n", "f.toml")
+    out = str(tmp_path / "out")
+    assert main(["run", str(path), "--out", out, "--json", flag, str(given)]) == 0
     case, options = ran[0]
-    assert case.scene.time_step.target_change["phi"] == 0.3
-    assert options["front_increment"] == 0.3
-    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
-    assert ran[1][0].scene.time_step.target_change["phi"] == 0.1
-    assert "front_increment" not in ran[1][1]
+    assert held(case.scene) == given and options[key] == given
+    assert main(["run", str(path), "--out", out, "--json"]) == 0
+    assert held(ran[1][0].scene) == in_file and key not in ran[1][1]
+    monkeypatch.setattr(checkpoint, "read_metadata",
+                        lambda folder: {"extra": {"run": options}})
+    assert main(["run", str(path), "--resume", out, "--json"]) == 0
+    assert held(ran[2][0].scene) == given
     capsys.readouterr()
+    assert main(["run", str(path), "--resume", out, flag, str(given / 2)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ngcryo: error: {flag} {given / 2!r} differs from the interrupted run's "
+                   f"{given!r}: a resumed run keeps its options (omit {flag})"]
     built = []
     monkeypatch.setitem(sf._BUILDERS, "square",
                         lambda **kw: built.append(kw) or square_mesh(**kw))
-    assert main(["run", str(path), "--out", str(tmp_path / "bad"),
-                 "--front-increment", "0"]) == 2
+    assert main(["run", str(path), "--out", str(tmp_path / "bad"), flag, bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["ngcryo: error: f.toml: solver.front_increment = 0.0: must be a finite "
-                   "number in (0, 1]"]
-    assert not built and len(ran) == 2
+    assert err == [f"ngcryo: error: f.toml: solver.{key} = {float(bad)!r}: {allowed}"]
+    assert not built and len(ran) == 3
 
 
 def test_cli_names_the_shipped_scenes():
