@@ -1066,6 +1066,7 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
     quadrature-point values, exact), present only when the field is active. Cost counters
     sum ``sim.history``: ``steps``, ``passes`` (staggered), ``newton_iterations`` (per
     block), ``factorizations`` (all blocks; per block in ``block_factorizations``),
+    ``block_lagged_solves`` (per block: fresh tangents solved on a kept factorization),
     ``retries``, ``substeps`` (multirate (T, phi) substeps), ``substep_retries`` (failed
     (T, phi) substeps, cut back and redone), ``unconverged_steps``
     (steps accepted at the staggered pass limit), ``step_wall`` [s] (failed attempts
@@ -1111,6 +1112,7 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
     newton: dict = {}
     block_wall: dict = {}
     block_factorizations: dict = {}
+    block_lagged: dict = {}
     for info in sim.history:
         for block, its in info.report.newton_iterations.items():
             newton[block] = newton.get(block, 0) + int(its)
@@ -1118,11 +1120,14 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
             block_wall[block] = block_wall.get(block, 0.0) + float(seconds)
         for block, count in getattr(info.report, "block_factorizations", {}).items():
             block_factorizations[block] = block_factorizations.get(block, 0) + int(count)
+        for block, count in getattr(info.report, "block_lagged_solves", {}).items():
+            block_lagged[block] = block_lagged.get(block, 0) + int(count)
     out.update({
         "passes": int(sum(i.report.passes for i in sim.history)),
         "newton_iterations": newton,
         "factorizations": int(sum(i.report.factorizations for i in sim.history)),
         "block_factorizations": block_factorizations,
+        "block_lagged_solves": block_lagged,
         "retries": int(sum(i.retries for i in sim.history)),
         "substeps": int(sum(getattr(i.report, "substeps", 0) for i in sim.history)),
         "substep_retries": int(sum(getattr(i.report, "substep_retries", 0)

@@ -5,6 +5,11 @@ CG, both preconditioned by the tangent's diagonal, instead of a factorization; t
 mechanics block keeps its direct solver. On a small 3D body with all four fields and the
 cases' recipe, a run with the iterative choices takes the same steps and substeps and
 reaches the same max d as the run with the direct solvers, to the Krylov tolerance.
+
+The mechanics block may keep its factorization as a preconditioner (``"direct-gmres"``):
+later fresh tangents are solved by GMRes on it instead of being refactorized. Its Newton
+steps are then full Newton steps to the Krylov tolerance, so the run reaches the same
+solution to the Newton tolerance with fewer factorizations.
 """
 
 from __future__ import annotations
@@ -20,8 +25,10 @@ import ngcryo as nc
 from ngcryo.cases import DEFAULTS, L_R, T_COLD
 from ngcryo.solvers.newton import (
     KRYLOV_TOLERANCE,
+    LAGGED_TOLERANCE,
     LINEAR_SOLVERS,
     KrylovInverse,
+    LaggedInverse,
     NewtonOptions,
     _new_inverse,
 )
@@ -37,7 +44,7 @@ def _cube():
     return Mesh(occ.OCCGeometry(box).GenerateMesh(maxh=0.6e-3))
 
 
-def _scene(mesh, thermal="direct", damage="direct"):
+def _scene(mesh, thermal="direct", damage="direct", mechanics="direct"):
     mat = nc.representative_cases()
     L = SIDE
     pins = [nc.Pin((0, 0, 0), (0, 1, 2)), nc.Pin((L, 0, 0), (1, 2)), nc.Pin((0, L, 0), (2,))]
@@ -49,7 +56,7 @@ def _scene(mesh, thermal="direct", damage="direct"):
                                       steepness=80.0 / L_R)},
         pins=pins, groups=DEFAULTS.groups, substep=DEFAULTS.substep, newton=DEFAULTS.newton,
         newton_by_field={
-            "mechanics": DEFAULTS.mechanics_newton,
+            "mechanics": dataclasses.replace(DEFAULTS.mechanics_newton, linear_solver=mechanics),
             "thermal": dataclasses.replace(DEFAULTS.newton, linear_solver=thermal),
             "damage": dataclasses.replace(DEFAULTS.newton, linear_solver=damage)},
         staggered=DEFAULTS.staggered, time_step=DEFAULTS.time_step(), compile="fast")
@@ -59,6 +66,10 @@ def _run(scene):
     sim = nc.Simulation(scene)
     substeps = sum(info.report.substeps for info in sim.steps())
     return sim, substeps
+
+
+def _block_count(sim, key, block="mechanics"):
+    return sum(getattr(info.report, key).get(block, 0) for info in sim.history)
 
 
 @pytest.fixture(scope="module")
@@ -127,3 +138,61 @@ def test_krylov_inverse_solves_like_a_factorization(runs):
     inv.Update(block.a.mat)
     x_cg.data = inv * b
     assert np.linalg.norm(x_cg.FV().NumPy() - ref) <= 100 * KRYLOV_TOLERANCE * np.linalg.norm(ref)
+
+
+@pytest.fixture(scope="module")
+def lagged(mesh):
+    return _run(_scene(mesh, mechanics="direct-gmres"))
+
+
+def test_lagged_factorization_replaces_refactorizations(runs, lagged):
+    """``"direct-gmres"``: the mechanics block keeps its direct solver, solves later fresh
+    tangents by GMRes on the kept factorization and refactorizes less often."""
+    (direct, _), (sim, _) = runs[0], lagged
+    assert sim.blocks[1].inverse == direct.blocks[1].inverse
+    assert _block_count(sim, "block_lagged_solves") > 0
+    assert _block_count(direct, "block_lagged_solves") == 0
+    assert _block_count(sim, "block_factorizations") < _block_count(direct, "block_factorizations")
+    assert "fallback" not in sim.blocks[1].solver_cache
+
+
+def test_lagged_factorization_reaches_the_same_solution(runs, lagged):
+    """Same steps; max d and the fields agree with the direct run well within the Newton
+    tolerance (rtol 1e-4 on the residuals; the two take different Newton iterates, which
+    end 1e-8 apart relative to the fields here)."""
+    (direct, sub_d), (sim, sub_l) = runs[0], lagged
+    assert sim.t == pytest.approx(END, rel=1e-12)
+    assert sim.step_count == direct.step_count and sub_l == sub_d
+    d0 = direct.store.gf["d"].vec.FV().NumPy()
+    assert sim.store.gf["d"].vec.FV().NumPy().max() == pytest.approx(d0.max(), rel=1e-6)
+    for s in ("T", "phi", "u", "d"):
+        a = direct.store.gf[s].vec.FV().NumPy()
+        b = sim.store.gf[s].vec.FV().NumPy()
+        assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(a))
+
+
+def test_lagged_inverse_solves_a_changed_tangent(lagged):
+    """GMRes on the factorization of an older tangent solves the current one: the true
+    residual within LAGGED_TOLERANCE, the solution as close to the exact one as the
+    tangent's conditioning allows, in a few iterations, with the non-free entries 0."""
+    sim = lagged[0]
+    block = sim.blocks[1]
+    block.a.AssembleLinearization(block.gf.vec)
+    old = block.a.mat.CreateMatrix()
+    old.AsVector().data = 1.05 * block.a.mat.AsVector()  # a tangent 5 % off
+    kept = _new_inverse(old, block.freedofs, block.inverse)
+    b = block.gf.vec.CreateVector()
+    b.FV().NumPy()[:] = np.linspace(1.0, 2.0, len(b))
+    exact, x = b.CreateVector(), b.CreateVector()
+    exact.data = _new_inverse(block.a.mat, block.freedofs, block.inverse) * b
+    inv = LaggedInverse(block.a.mat, block.freedofs, kept)
+    x.data = inv * b
+    assert 0 < inv.iterations <= 5
+    free = np.array(list(block.freedofs), dtype=bool)
+    r = b.CreateVector()
+    r.data = b - block.a.mat * x
+    assert np.linalg.norm(r.FV().NumPy()[free]) <= LAGGED_TOLERANCE * np.linalg.norm(
+        b.FV().NumPy()[free])
+    ref = exact.FV().NumPy()
+    assert np.linalg.norm(x.FV().NumPy() - ref) <= 1e-8 * np.linalg.norm(ref)  # (1.4e-10)
+    assert np.all(x.FV().NumPy()[~free] == 0.0)

@@ -17,7 +17,8 @@ from ngsolve import BilinearForm, CoefficientFunction, FESpace, GridFunction, Va
 from ..compiling import compiled
 from ..physics.base import Context
 from ..store import FieldStore
-from .newton import NewtonOptions, NewtonReport, matching_available, newton_solve
+from .newton import (ITERATIVE_SOLVERS, NewtonOptions, NewtonReport, matching_available,
+                     newton_solve)
 
 __all__ = ["Block", "DirichletBC", "available_inverse"]
 
@@ -111,7 +112,7 @@ class Block:
             raise ValueError(f"NewtonOptions.linear_solver = 'cg-jacobi' for block "
                              f"{self.name!r}: its tangent is not symmetric; use "
                              "'gmres-jacobi' or 'direct'")
-        if choice != "direct":
+        if choice in ITERATIVE_SOLVERS:
             self.inverse = choice
 
         self.freedofs = self.fes.FreeDofs()

@@ -51,9 +51,10 @@ FALLBACK_SOLVERS = {"pardiso-symmetric": "sparsecholesky",
 MONOTONICITY_TESTS = ("residual", "correction")
 
 #: NewtonOptions.linear_solver: ``"direct"`` (the block's direct solver, ``DIRECT_SOLVERS``
-#: via ``block.available_inverse``) or a Krylov method preconditioned by the tangent's
-#: diagonal (``ITERATIVE_SOLVERS``)
-LINEAR_SOLVERS = ("direct", "cg-jacobi", "gmres-jacobi")
+#: via ``block.available_inverse``), ``"direct-gmres"`` (the same, with a fresh tangent
+#: solved first by GMRes preconditioned by the kept factorization, :class:`LaggedInverse`)
+#: or a Krylov method preconditioned by the tangent's diagonal (``ITERATIVE_SOLVERS``)
+LINEAR_SOLVERS = ("direct", "direct-gmres", "cg-jacobi", "gmres-jacobi")
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,15 @@ class NewtonOptions:
     damage tangents are mass-dominated and converge in a few tens of iterations at a
     fraction of a factorization's time; the u--p saddle point does not (benchmarks/
     RESULTS.md, "solvers-3d").
+
+    ``"direct-gmres"``: the block's direct solver, but a fresh tangent, once a factorization
+    of an earlier one is kept, is solved by GMRes preconditioned by that factorization
+    (:class:`LaggedInverse`: a few back-solves instead of a refactorization, to
+    ``LAGGED_TOLERANCE``); only a solve that misses ``SOLVE_TOLERANCE`` within
+    ``LAGGED_MAXITER`` iterations refactorizes the tangent (``Update()``), which is then
+    kept, and a solve that took more than ``LAGGED_REFRESH`` iterations makes the next
+    fresh tangent refactorized. For the 3D u--p saddle point, whose
+    refactorization costs ~100 back-solves (benchmarks/RESULTS.md, "kidney-3d").
 
     ``monotonicity``: what a fresh Newton step must decrease. ``"residual"`` (default): the
     residual norms, as above. ``"correction"``: the affine-covariant restricted natural
@@ -128,6 +138,8 @@ class NewtonReport:
 
     iterations: int = 0
     factorizations: int = 0
+    #: fresh tangents solved by GMRes on a kept factorization (``"direct-gmres"``)
+    lagged_solves: int = 0
     residuals: list = field(default_factory=list)
 
 
@@ -220,6 +232,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
     # modified Newton: keep the last factorization (across iterations and solves) while it
     # contracts the residual fast enough; refactorize the current tangent otherwise
     reuse = options.reuse_factorization and cache is not None
+    # "direct-gmres": a fresh tangent is solved on the kept factorization by GMRes first
+    lag = options.linear_solver == "direct-gmres" and cache is not None
     # (always tried when kept: the choice must not depend on timings, so that a run's iterates
     # depend only on its state -- the contraction test below drops a stale factorization)
     stale = cache.pop("stale", False) if cache is not None else False
@@ -260,13 +274,23 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         if fresh:
             r_at_w.data = r  # the rhs again if the solve must be redone (below)
         renew = False  # a new factorization instead of the kept one's Update()
+        lagged = False  # this fresh tangent solved by GMRes on the kept factorization
+        assembled = False  # this fresh tangent already assembled (by a lagged attempt)
         while True:
             if fresh:
                 inverse = cache.get("fallback", inverse) if cache is not None else inverse
                 kept = cache.get("inverse") if cache is not None else None
-                inv = _factorize(a, w, freedofs, inverse, cache, renew)
-                updated = inv is kept  # refactorized in place (Update())
-                report.factorizations += 1
+                if lag and not assembled and kept is not None and not renew \
+                        and not cache.pop("refresh", False):
+                    a.AssembleLinearization(w)
+                    inv = LaggedInverse(a.mat, freedofs, kept)
+                    lagged = assembled = updated = True
+                    report.lagged_solves += 1
+                else:
+                    inv = _factorize(a, w, freedofs, inverse, cache, renew, assembled)
+                    updated = inv is kept  # refactorized in place (Update())
+                    lagged = False
+                    report.factorizations += 1
             else:
                 inv = cache["inverse"]
             if lifting:
@@ -285,8 +309,12 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             error = _solve_error(a.mat, r, w_trial if lifting else du,
                                  1.0 if lifting else -1.0, free, check)
             if error <= SOLVE_TOLERANCE:
+                if lagged and inv.iterations > LAGGED_REFRESH:  # the kept one has aged
+                    cache["refresh"] = True
                 break
             r.data = r_at_w
+            if lagged:  # GMRes on the kept factorization missed: refactorize in place
+                continue
             if updated:  # refactorized in place: try a new factorization first
                 renew = True
                 continue
@@ -496,6 +524,43 @@ class KrylovInverse:
         return self._op * vec
 
 
+#: relative residual |b - A x| / |b| (free dofs) and most GMRes iterations of a
+#: ``"direct-gmres"`` solve on the kept factorization before the tangent is refactorized
+LAGGED_TOLERANCE = 1e-6
+LAGGED_MAXITER = 30
+#: a ``"direct-gmres"`` solve that took more GMRes iterations makes the next fresh tangent
+#: refactorized (the kept factorization has aged: its solves would cost more than a new one)
+LAGGED_REFRESH = 10
+
+
+class LaggedInverse:
+    """A fresh tangent ``mat`` solved by GMRes preconditioned from the right by ``kept``,
+    the factorization of an earlier tangent of the same block (NewtonOptions.linear_solver
+    ``"direct-gmres"``): GMRes on ``mat kept`` minimizes the true residual, which a left
+    preconditioner would weigh by the factorization (on the 3D u--p tangent, whose
+    pressure rows are ~1e-8 of the force rows, a left-preconditioned solve at 1e-6 left
+    a true residual 70 times the right-hand side). To ``LAGGED_TOLERANCE`` in at most
+    ``LAGGED_MAXITER`` iterations; used like a factorization: ``x.data = inv * b`` (free
+    dofs only)."""
+
+    def __init__(self, mat, freedofs, kept):
+        from ngsolve import Projector, krylovspace
+
+        proj = Projector(freedofs, True)
+        self.kept = kept
+        self.solver = krylovspace.GMResSolver(mat @ kept, proj, tol=LAGGED_TOLERANCE,
+                                              maxiter=LAGGED_MAXITER)
+        self._op = kept @ self.solver @ proj
+
+    @property
+    def iterations(self) -> int:
+        """GMRes iterations of the last solve."""
+        return self.solver.iterations
+
+    def __mul__(self, vec):
+        return self._op * vec
+
+
 def as_flags(values: dict):
     """NGSolve ``Flags`` holding ``values`` (the ``flags=`` of ``BaseMatrix.Inverse``)."""
     from pyngcore import Flags
@@ -518,11 +583,13 @@ def _new_inverse(mat, freedofs, inverse: str):
     return mat.Inverse(freedofs, inverse=name, flags=as_flags(flags))
 
 
-def _factorize(a, w, freedofs, inverse: str, cache, renew: bool = False):
-    """Assemble the tangent at w and factorize it, reusing the symbolic step of a cached
-    factorization (``Update()``) unless ``renew``; an iterative solver
-    (``ITERATIVE_SOLVERS``) takes the new tangent's diagonal."""
-    a.AssembleLinearization(w)
+def _factorize(a, w, freedofs, inverse: str, cache, renew: bool = False,
+               assembled: bool = False):
+    """Assemble the tangent at w (unless ``assembled``) and factorize it, reusing the
+    symbolic step of a cached factorization (``Update()``) unless ``renew``; an iterative
+    solver (``ITERATIVE_SOLVERS``) takes the new tangent's diagonal."""
+    if not assembled:
+        a.AssembleLinearization(w)
     kept = inverse in UPDATABLE or inverse in ITERATIVE_SOLVERS  # (a new diagonal)
     inv = cache.get("inverse") if cache is not None and kept and not renew else None
     if inv is None:

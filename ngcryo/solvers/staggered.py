@@ -67,7 +67,9 @@ class StepReport:
     """What one time step cost: staggered passes, Newton iterations and factorizations;
     accepted (T, phi) substeps and the failed ones (``substep_retries``: cut back and redone,
     in all attempts of the step); ``block_factorizations``: the factorizations per block
-    (of the accepted attempt, like the Newton counts); ``block_wall``: seconds in each
+    (of the accepted attempt, like the Newton counts); ``block_lagged_solves``: per block, the
+    fresh tangents solved by GMRes on a kept factorization (NewtonOptions.linear_solver
+    ``"direct-gmres"``) instead of refactorized; ``block_wall``: seconds in each
     block's solves, in all attempts of the step (set by ``Simulation.steps``)."""
 
     passes: int = 0
@@ -78,6 +80,7 @@ class StepReport:
     substeps: int = 0
     substep_retries: int = 0
     block_factorizations: dict = field(default_factory=dict)
+    block_lagged_solves: dict = field(default_factory=dict)
     block_wall: dict = field(default_factory=dict)
 
 
@@ -110,6 +113,9 @@ class StaggeredScheme:
                 report.factorizations += r.factorizations
                 report.block_factorizations[block.name] = (
                     report.block_factorizations.get(block.name, 0) + r.factorizations)
+                if r.lagged_solves:
+                    report.block_lagged_solves[block.name] = (
+                        report.block_lagged_solves.get(block.name, 0) + r.lagged_solves)
             report.passes = k + 1
             if len(blocks) == 1:
                 return report
