@@ -1,6 +1,7 @@
 """Whole runs of the shipped 3D kidney scene against the mesh size: cost and memory.
 
     python -m benchmarks.kidney_3d --maxh A,B,C [--end-time S] [--threads 2] [--project MAXH]
+                                   [--mechanics direct|direct-gmres] [--record NAME]
                                    [--out benchmarks/results]
 
 Runs ``ngcryo/scenes/kidney.toml`` (Case IV in 3D: the kidney-like solid with Case IV's
@@ -19,8 +20,15 @@ frozen fraction at the end; the renderer fits the exponent of the CPU time again
 total unknowns (log-log least squares over the finished runs) and, with ``--project MAXH``,
 projects the CPU time at MAXH (its unknowns counted from the scene's spaces, no run). The
 record is
-``OUT/kidney-3d.json``; with the default ``--out`` ``python -m benchmarks report`` renders
-it into benchmarks/RESULTS.md, "kidney-3d".
+``OUT/<NAME>.json`` (``--record``, default ``kidney-3d``); with the default ``--out``
+``python -m benchmarks report`` renders it into benchmarks/RESULTS.md, section NAME.
+
+``--mechanics`` replaces the scene's linear solver of the u--p block
+(``NewtonOptions.linear_solver``: ``direct``, the file's, or ``direct-gmres``, later fresh
+tangents by GMRes on the kept factorization); such runs keep their own folders
+(``maxh-<maxh>-<solver>``), and their rows, added to the record NAME beside those of the
+other solver (the rows of the same size, solver and end time replaced), carry the solver,
+the u--p factorizations and the lagged solves.
 """
 
 from __future__ import annotations
@@ -42,9 +50,15 @@ HERE = Path(__file__).resolve().parent
 BLOCKS = {"thermal+freezing": ("T", "phi"), "mechanics": ("u", "p"), "damage": ("d",)}
 
 
-def run_folder(out: Path, maxh: float) -> Path:
-    """Where the run at ``maxh`` keeps its outputs, checkpoint and measurements."""
-    return Path(out) / "kidney-3d-runs" / f"maxh-{maxh:g}"
+#: --mechanics: the u--p block's NewtonOptions.linear_solver (None: the scene file's)
+MECHANICS_SOLVERS = ("direct", "direct-gmres")
+
+
+def run_folder(out: Path, maxh: float, mechanics: str | None = None) -> Path:
+    """Where the run at ``maxh`` (with the u--p solver ``mechanics``, None: the file's)
+    keeps its outputs, checkpoint and measurements."""
+    return Path(out) / "kidney-3d-runs" / (f"maxh-{maxh:g}"
+                                           + (f"-{mechanics}" if mechanics else ""))
 
 
 #: the scene file's end time [s] (``--end-time`` by default)
@@ -60,9 +74,13 @@ def _finished(folder: Path, end_time: float | None) -> bool:
     return s.get("status") == "complete" and abs(s["time"] - (end_time or END_TIME)) < 1e-9
 
 
-def run_one(maxh: float, end_time: float | None, threads: int, folder: Path) -> dict:
-    """Run (or resume) the kidney scene at ``maxh`` in this process; append this process's
-    CPU time and peak memory to ``folder/segments.json``; returns the run's summary."""
+def run_one(maxh: float, end_time: float | None, threads: int, folder: Path,
+            mechanics: str | None = None) -> dict:
+    """Run (or resume) the kidney scene at ``maxh`` (the u--p block by ``mechanics``, None:
+    the file's solver) in this process; append this process's CPU time and peak memory to
+    ``folder/segments.json``; returns the run's summary."""
+    import dataclasses
+
     import ngsolve
 
     from ngcryo.case_runner import run_case
@@ -70,6 +88,12 @@ def run_one(maxh: float, end_time: float | None, threads: int, folder: Path) -> 
 
     ngsolve.SetNumThreads(threads)
     case = load_scene(shipped_scenes()["kidney"], mesh_size=maxh, end_time=end_time)
+    if mechanics is not None:
+        by_field = dict(case.scene.newton_by_field)
+        by_field["mechanics"] = dataclasses.replace(by_field["mechanics"],
+                                                    linear_solver=mechanics)
+        case = dataclasses.replace(case, scene=dataclasses.replace(
+            case.scene, newton_by_field=by_field))
     resume = (folder / "checkpoint").is_dir()
     segments_file = folder / "segments.json"
     if not resume:
@@ -77,7 +101,8 @@ def run_one(maxh: float, end_time: float | None, threads: int, folder: Path) -> 
     t0 = time.perf_counter()
     try:  # (an interrupted run, SIGINT/SIGTERM, writes its checkpoint and its segment)
         return run_case(case, folder, resume=resume, overwrite=not resume, progress=False,
-                        options={"benchmark": "kidney_3d", "maxh": maxh, "end_time": end_time})
+                        options={"benchmark": "kidney_3d", "maxh": maxh, "end_time": end_time,
+                                 "mechanics": mechanics})
     finally:
         usage = resource.getrusage(resource.RUSAGE_SELF)
         segments = json.loads(segments_file.read_text()) if segments_file.is_file() else []
@@ -88,7 +113,7 @@ def run_one(maxh: float, end_time: float | None, threads: int, folder: Path) -> 
         segments_file.write_text(json.dumps(segments, indent=1) + "\n")
 
 
-def row(maxh: float, folder: Path) -> dict:
+def row(maxh: float, folder: Path, mechanics: str | None = None) -> dict:
     """The record's row of a finished run at ``maxh`` (from its summary and segments)."""
     s = json.loads((folder / "summary.json").read_text())
     segments = json.loads((folder / "segments.json").read_text())
@@ -104,7 +129,10 @@ def row(maxh: float, folder: Path) -> dict:
             "factorizations": s.get("block_factorizations", {}),
             "newton_iterations": s.get("newton_iterations", {}),
             "d_max": s.get("d_max"), "frozen_fraction": frozen.get("end"),
-            "status": s["status"]}
+            "status": s["status"],
+            **({} if mechanics is None else {
+                "mechanics": mechanics,
+                "lagged_solves": s.get("block_lagged_solves", {}).get("mechanics", 0)})}
 
 
 def cost_fit(rows: list) -> tuple[float, float] | None:
@@ -143,10 +171,13 @@ def render(rec: dict) -> str:
     from .report import _conditions, _duration, _page, _table
 
     blocks = list(BLOCKS)
+    solvers = any("mechanics" in r for r in rec["rows"])
     table = []
     for r in rec["rows"]:
         walls = r["block_wall"]
-        table.append([
+        solver = ([f"{r.get('mechanics', 'direct')} ({r['factorizations'].get('mechanics', 0)}"
+                   f" / {r.get('lagged_solves', 0)})"] if solvers else [])
+        table.append(solver + [
             f"{r['maxh']:g}", f"{r['tetrahedra']:,}",
             " / ".join(f"{r['unknowns'][b]:,}" for b in blocks), f"{r['unknowns_total']:,}",
             r["steps"], _duration(r["wall_s"]), f"{r['cpu_s']:,.0f}",
@@ -177,7 +208,8 @@ def render(rec: dict) -> str:
         "max d and the frozen fraction at the end.",
         f"Command: `{rec['command']}`; machine: {rec['machine']}; whole benchmark "
         f"{rec['wall_s']:.0f} s. {_conditions(rec)}",
-        _table(["maxh [m]", "tetrahedra", "unknowns per block", "unknowns", "steps", "wall",
+        _table((["u-p solver (factorizations / lagged solves)"] if solvers else [])
+               + ["maxh [m]", "tetrahedra", "unknowns per block", "unknowns", "steps", "wall",
                 "CPU [s]", "peak RSS [GB]", "wall per block [s]", "max d",
                 "frozen fraction", "status"], table),
         "" if k is None else
@@ -196,6 +228,10 @@ def main(argv=None) -> int:
     p.add_argument("--project", type=float, default=None, metavar="MAXH",
                    help="also count the unknowns at MAXH (no run) and project the CPU time "
                         "there from the fit")
+    p.add_argument("--mechanics", choices=MECHANICS_SOLVERS, default=None,
+                   help="the u-p block's linear solver (default: the scene file's, direct)")
+    p.add_argument("--record", default="kidney-3d", metavar="NAME",
+                   help="the record's name (OUT/NAME.json, RESULTS section NAME)")
     p.add_argument("--one", action="store_true", help=argparse.SUPPRESS)  # a size's process
     args = p.parse_args(argv)
     try:
@@ -209,20 +245,23 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out)
     if args.one:
-        run_one(sizes[0], args.end_time, args.threads, run_folder(out, sizes[0]))
+        run_one(sizes[0], args.end_time, args.threads,
+                run_folder(out, sizes[0], args.mechanics), args.mechanics)
         return 0
     start = time.perf_counter()
     rows = []
     for maxh in sizes:
-        folder = run_folder(out, maxh)
+        folder = run_folder(out, maxh, args.mechanics)
         if not _finished(folder, args.end_time):
             cmd = [sys.executable, "-m", "benchmarks.kidney_3d", "--one", "--maxh", repr(maxh),
                    "--threads", str(args.threads), "--out", str(out)]
             if args.end_time is not None:
                 cmd += ["--end-time", repr(args.end_time)]
+            if args.mechanics is not None:
+                cmd += ["--mechanics", args.mechanics]
             subprocess.run(cmd, check=True, cwd=HERE.parent,
                            env={**os.environ, "PYTHONPATH": str(HERE.parent)})
-        rows.append(row(maxh, folder))
+        rows.append(row(maxh, folder, args.mechanics))
         print(json.dumps(rows[-1]), flush=True)
     from . import report
 
@@ -234,12 +273,26 @@ def main(argv=None) -> int:
            "wall_s": time.perf_counter() - start, "rows": rows,
            "cost_exponent": cost_exponent(rows),
            "target": scene_unknowns(args.project) if args.project else None}
+    path = out / f"{args.record}.json"
+    if args.mechanics is not None and path.is_file():  # beside the other solver's rows
+        kept = [r for r in json.loads(path.read_text())["rows"]
+                if not any(_same_run(r, new) for new in rows)]
+        rec["rows"] = kept + rows
+        rec["command"] = " ; ".join(dict.fromkeys(
+            [json.loads(path.read_text())["command"], cmd]))
+        rec["cost_exponent"] = None  # (rows of two solvers)
     if out.resolve() == (HERE / "results").resolve():
-        report.write("kidney-3d", rec, out)  # and renders benchmarks/RESULTS.md
+        report.write(args.record, rec, out)  # and renders benchmarks/RESULTS.md
     else:  # a record elsewhere leaves benchmarks/RESULTS.md alone
         out.mkdir(parents=True, exist_ok=True)
-        (out / "kidney-3d.json").write_text(json.dumps(rec, indent=1) + "\n")
+        path.write_text(json.dumps(rec, indent=1) + "\n")
     return 0
+
+
+def _same_run(a: dict, b: dict) -> bool:
+    """Rows of the same size, u--p solver and end time."""
+    return (a["maxh"] == b["maxh"] and a.get("mechanics") == b.get("mechanics")
+            and abs(a["time"] - b["time"]) <= 1e-9 * b["time"])
 
 
 if __name__ == "__main__":
