@@ -99,6 +99,9 @@ FRONT_GRIDS = {
     # Case II's meshes at 0.2 (two grids: run side by side on 2 cores)
     "reference2-front": [("case2, graded, quarter", n, 34.2, 0.2) for n in (96, 128)],
     "reference2-front-192": [("case2, graded, quarter", 192, 34.2, 0.2)],
+    # Case II's default mesh at the smaller increments (two grids: side by side)
+    "front-case2": [("case2, graded, quarter", 128, 34.2, f) for f in (0.2, 0.1)],
+    "front-case2-fine": [("case2, graded, quarter", 128, 34.2, 0.05)],
 }
 #: the grids whose runs vary the time controls, outside the mesh sequences
 SIDE_GRIDS = ("time-split", "increment", "step", "front")
