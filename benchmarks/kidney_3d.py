@@ -197,10 +197,12 @@ def render(rec: dict) -> str:
                       f"{target['maxh']:g} m, {target['tetrahedra']:,} tetrahedra, "
                       f"{target['unknowns_total']:,} unknowns): {cpu / 3600:.1f} CPU hours "
                       "on one thread.")
+    mechanics = ("mechanics by the solver of the first column (`--mechanics`)" if solvers
+                 else "mechanics by the direct solver")
     return _page(
         "The shipped 3D kidney scene (`ngcryo/scenes/kidney.toml`: Case IV's material and "
         "data on the kidney-like solid, the (T, phi) and damage blocks by GMRes / CG with "
-        "Jacobi, mechanics by the direct solver) run to "
+        f"Jacobi, {mechanics}) run to "
         f"{rec['end_time']:g} s at each element size by `run_case`, each size in its own "
         f"process with {rec['threads']} thread(s). Wall: the run's own (resumed parts "
         "included); CPU: user + system of its processes; memory: their largest peak "

@@ -998,7 +998,8 @@ def _timing(r, t, end_time, dt, material):
 
 def _linear_solver(r, table):
     """``solver.linear_solver``: field -> a value of ``NewtonOptions.linear_solver`` for the
-    block that solves the field (``"direct"``, ``"gmres-jacobi"``, ``"cg-jacobi"``)."""
+    block that solves the field (``"direct"``, ``"direct-gmres"``, ``"gmres-jacobi"``,
+    ``"cg-jacobi"``)."""
     from .solvers.newton import LINEAR_SOLVERS
 
     r.keys(table, PHYSICS, "solver.linear_solver")

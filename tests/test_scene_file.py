@@ -539,7 +539,7 @@ def test_linear_solver_entry_is_checked(tmp_path):
     assert line in text
     for value, message in (
             ('{damage = "gmres"}', "solver.linear_solver.damage = 'gmres': allowed: direct, "
-                                   "cg-jacobi, gmres-jacobi"),
+                                   "direct-gmres, cg-jacobi, gmres-jacobi"),
             ('{thermal = "cg-jacobi"}', "solver.linear_solver.thermal = 'cg-jacobi': "
                                         "cg-jacobi needs a symmetric tangent")):
         path = _write(tmp_path, text.replace(line, f"linear_solver = {value}"), "k.toml")
