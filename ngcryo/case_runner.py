@@ -386,8 +386,11 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
     if checkpoint_wall is not None and not checkpoint_wall >= 0:
         raise ValueError(f"checkpoint_wall = {checkpoint_wall!r}: must be >= 0 or None")
     ck_dir = out / CHECKPOINT_FOLDER
-    if resume:
-        checkpoint.read_metadata(ck_dir)  # ValueError: none, foreign or other version
+    from .parallel import barrier, collective, is_root, rank_folder
+    if resume:  # (MPI: each rank its own checkpoint/rank<r>; refused on all if on any)
+        collective(case.scene.mesh,
+                   lambda: checkpoint.read_metadata(rank_folder(case.scene.mesh, ck_dir),
+                                                   case.scene.mesh))
     elif out.exists() and any(out.iterdir()) and not overwrite:
         raise ValueError(f"output folder {str(out)!r} exists and is not empty: pass "
                          "overwrite=True (--overwrite), resume=True (--resume) or choose "
@@ -400,14 +403,16 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
     try:
         ck = None
         if resume:
-            ck = checkpoint.load(sim, ck_dir)  # ValueError (scene mismatch) before any write
+            ck = checkpoint.load(sim, rank_folder(sim.mesh, ck_dir))  # ValueError before writes
             run_options = ck.extra.get("run", options or {})
         else:
             run_options = options or {}
-            if overwrite and out.exists():
+            if overwrite and out.exists() and is_root(sim.mesh):
                 _clear_run(out)
-        out.mkdir(parents=True, exist_ok=True)
-        _remove_temp_files(out)
+        if is_root(sim.mesh):  # MPI: rank 0 owns the folder; the others wait for it
+            out.mkdir(parents=True, exist_ok=True)
+            _remove_temp_files(out)
+        barrier(sim.mesh)
         bar = _Progress(progress, case.name, case.scene.end_time,
                         sim.t if resume else 0.0)
         series = pl.Series(out / "series.csv", plot=out / "series.png",
@@ -436,7 +441,8 @@ def run_case(case: Case, out: str | Path, overwrite: bool = False, progress: boo
         data["provenance"] = provenance(sim, run_options)
         data["status"] = ("complete" if complete else "interrupted" if failure is None
                           else f"failed: {failure}")
-        output.write_summary(out / "summary.json", data)
+        if is_root(sim.mesh):
+            output.write_summary(out / "summary.json", data)
     finally:
         signals.restore()
     if failure is not None:

@@ -243,6 +243,10 @@ def state(sim) -> tuple[dict, dict]:
             "fields": fields,
             "history": [_history_entry(info) for info in sim.history],
             "fingerprint": fingerprint(sim)}
+    from .parallel import is_parallel, ranks
+
+    if is_parallel(sim.mesh):  # (serial checkpoints are unchanged: 1 rank by default)
+        meta["mpi_ranks"] = ranks(sim.mesh)
     return arrays, meta
 
 
@@ -304,8 +308,9 @@ def exists(folder) -> bool:
     return (Path(folder) / METADATA).is_file()
 
 
-def read_metadata(folder) -> dict:
-    """The checkpoint.json of ``folder``, checked for format and version (ValueError)."""
+def read_metadata(folder, mesh=None) -> dict:
+    """The checkpoint.json of ``folder``, checked for format and version (ValueError); with
+    ``mesh`` (MPI: this rank's part), also for the number of ranks that wrote it."""
     path = Path(folder) / METADATA
     if not path.is_file():
         raise ValueError(f"no checkpoint in {str(Path(folder))!r} (missing {METADATA})")
@@ -319,6 +324,14 @@ def read_metadata(folder) -> dict:
     if meta.get("version") != FORMAT_VERSION:
         raise ValueError(f"checkpoint {str(path)!r} has format version {meta.get('version')!r}; "
                          f"this ngcryo reads version {FORMAT_VERSION}")
+    if mesh is not None:
+        from .parallel import ranks
+
+        saved, here = int(meta.get("mpi_ranks", 1)), ranks(mesh)
+        if saved != here:
+            raise ValueError(f"checkpoint {str(Path(folder))!r} was written by {saved} MPI "
+                             f"rank(s), this run has {here}: a checkpoint holds each rank's "
+                             f"part of the distributed mesh; resume on {saved} rank(s)")
     return meta
 
 
@@ -330,6 +343,20 @@ def _set(gf, values: np.ndarray, label: str) -> None:
     vec[:] = values
 
 
+def _read(sim, folder: Path) -> tuple[dict, dict]:
+    """(metadata, arrays) of the checkpoint in ``folder``, checked for completeness and,
+    under MPI, for the number of ranks (ValueError)."""
+    meta = read_metadata(folder, sim.mesh)
+    npz = folder / meta["arrays"]
+    if not npz.is_file():
+        raise ValueError(f"checkpoint {str(folder)!r}: arrays file {meta['arrays']!r} missing")
+    if _sha256(npz) != meta["arrays_sha256"]:
+        raise ValueError(f"checkpoint {str(folder)!r}: {meta['arrays']!r} is corrupt "
+                         "(SHA-256 differs from checkpoint.json)")
+    with np.load(npz, allow_pickle=False) as data:
+        return meta, {k: data[k] for k in data.files}
+
+
 def load(sim, folder) -> Checkpoint:
     """Restore ``sim`` from the checkpoint in ``folder``; ``sim.steps()`` then continues.
 
@@ -337,22 +364,23 @@ def load(sim, folder) -> Checkpoint:
     :func:`fingerprint`). Raises ValueError naming every mismatch, or for a missing,
     corrupt or foreign checkpoint; ``sim`` is left untouched then.
     """
+    from .parallel import collective, gany
+
     folder = Path(folder)
-    meta = read_metadata(folder)
-    npz = folder / meta["arrays"]
-    if not npz.is_file():
-        raise ValueError(f"checkpoint {str(folder)!r}: arrays file {meta['arrays']!r} missing")
-    if _sha256(npz) != meta["arrays_sha256"]:
-        raise ValueError(f"checkpoint {str(folder)!r}: {meta['arrays']!r} is corrupt "
-                         "(SHA-256 differs from checkpoint.json)")
+    # MPI: each rank reads its own folder (parallel.rank_folder); a failure on one rank
+    # is raised on all
+    meta, arrays = collective(sim.mesh, lambda: _read(sim, folder))
     diffs = _differences(meta["fingerprint"], fingerprint(sim))
-    with np.load(npz, allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
     points = arrays.get("mesh/points")
     here = _mesh_points(sim)
     if not diffs and (points is None or points.shape != here.shape or not np.allclose(
-            points, here, rtol=0.0, atol=1e-9 * max(float(np.ptp(here)), 1e-300))):
+            points, here, rtol=0.0,
+            atol=1e-9 * max(float(np.ptp(here)) if here.size else 0.0, 1e-300))):
         diffs.append("mesh vertex coordinates differ")
+    # MPI: one checkpoint per rank (same partition on resume); refused on every rank if on
+    # any (a rank's mesh differs: another partition or number of ranks)
+    if gany(sim.mesh, bool(diffs)) and not diffs:
+        diffs.append("another rank's checkpoint is from another scene or partition")
     if diffs:
         raise ValueError(f"checkpoint {str(folder)!r} is from another scene: "
                          + "; ".join(diffs[:8]) + (f" (and {len(diffs) - 8} more)"

@@ -239,13 +239,25 @@ def _values(cfs: dict, mp) -> dict:
     return out
 
 
-def _evaluate(cfs: dict, mp, inside) -> dict:
-    """Values of the scalar CFs ``cfs`` at the located points, NaN elsewhere."""
+def _evaluate(cfs: dict, mp, inside, mesh=None) -> dict:
+    """Values of the scalar CFs ``cfs`` at the located points, NaN elsewhere. MPI
+    (``mesh`` distributed): each rank evaluates the points in its elements; the values are
+    averaged over the ranks that found a point (on every rank); ``inside`` is updated in
+    place to the points found by any rank."""
+    from .parallel import gsum, is_parallel
+
     out = {name: np.full(inside.shape, np.nan) for name in cfs}
     if inside.any():
         sub = mp if inside.all() else np.ascontiguousarray(mp[inside])
         for name, values in _values(cfs, sub).items():
             out[name][inside] = values
+    if mesh is not None and is_parallel(mesh):
+        count = gsum(mesh, inside.astype(float))
+        for name in out:
+            out[name] = gsum(mesh, np.where(inside, out[name], 0.0))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[name] = np.where(count > 0, out[name] / np.maximum(count, 1), np.nan)
+        inside[:] = count > 0
     return out
 
 
@@ -286,7 +298,7 @@ def line_profile(sim, p0, p1, n: int = 401, names=None) -> dict:
     for k, key in enumerate("xyz"[:dim]):
         out[key] = coords[k]
     out["inside"] = inside
-    out.update(_evaluate(scalar_fields(sim, names), mp, inside))
+    out.update(_evaluate(scalar_fields(sim, names), mp, inside, mesh))
     return out
 
 
@@ -473,6 +485,8 @@ class _VertexSampling:
     def __init__(self, mesh):
         self.mesh = mesh
         self.points = np.array([v.point for v in mesh.vertices], dtype=float)
+        if self.points.size == 0:  # MPI: rank 0 of a distributed mesh
+            self.points = np.zeros((0, mesh.dim))
         self.elements = [[v.nr for v in el.vertices] for el in mesh.Elements(VOL)]
         self.flat = np.fromiter((v for e in self.elements for v in e), dtype=np.int64)
         xy = None
@@ -484,8 +498,11 @@ class _VertexSampling:
             xy = np.asarray(CoefficientFunction((_X, _Y, _Z)[:dim])(mp)).reshape(-1, dim)
         except Exception:  # noqa: BLE001 - fall back to a point search below
             mp = None
-        scale = max(float(np.ptp(self.points, axis=0).max()), 1e-300)
-        if mp is not None and xy.shape[0] == self.flat.size and np.allclose(
+        scale = max(float(np.ptp(self.points, axis=0).max()) if self.points.size else 0.0,
+                    1e-300)
+        if self.flat.size == 0:  # MPI: no elements on this rank
+            self.mp, self.exact = np.zeros(0, dtype=mp.dtype) if mp is not None else None, True
+        elif mp is not None and xy.shape[0] == self.flat.size and np.allclose(
                 xy, self.points[self.flat], rtol=0, atol=1e-9 * scale):
             self.mp = mp
             self.exact = True
@@ -545,6 +562,58 @@ class _VertexSampling:
 
 
 
+class _GatheredVertexSampling:
+    """MPI: the element-vertex samples of every rank gathered on rank 0, as one mesh whose
+    vertices are the distinct element-vertex coordinates (a vertex on a subdomain interface
+    once): ``points``, ``elements``, ``flat``, ``count``, :meth:`triangles` and
+    :meth:`averaged` as :class:`_VertexSampling` (on rank 0; None on the others). The
+    vertex order is not the serial mesh's; the averages at a vertex are the same."""
+
+    def __init__(self, mesh):
+        self.mesh = mesh
+        self.local = _VertexSampling(mesh)
+        self.comm = mesh.comm.mpi4py
+        pts = self.local.points[self.local.flat] if self.local.flat.size else np.zeros(
+            (0, mesh.dim))
+        parts = self.comm.gather((pts, [len(e) for e in self.local.elements]), root=0)
+        self.points = self.elements = self.flat = self.count = None
+        if self.comm.rank != 0:
+            return
+        allpts = np.concatenate([p for p, _ in parts])
+        scale = max(float(np.ptp(allpts, axis=0).max()), 1e-300)
+        key = np.round(allpts / scale, 9)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        self.points = allpts[first]
+        self.flat = inverse.ravel()
+        sizes = [n for _, ns in parts for n in ns]
+        bounds = np.cumsum([0] + sizes)
+        self.elements = [list(self.flat[bounds[k]:bounds[k + 1]]) for k in range(len(sizes))]
+        self.count = np.bincount(self.flat, minlength=len(first)).astype(float)
+
+    def averaged(self, cfs: dict) -> dict | None:
+        local = (self.local.evaluate(cfs) if self.local.flat.size
+                 else {n: np.zeros(0) for n in cfs})
+        parts = self.comm.gather(local, root=0)
+        if self.comm.rank != 0:
+            return None
+        out = {}
+        for name in cfs:
+            values = np.concatenate([p[name] for p in parts])
+            acc = np.zeros(self.points.shape[0])
+            np.add.at(acc, self.flat, values)
+            out[name] = acc / self.count
+        return out
+
+    triangles = _VertexSampling.triangles
+
+
+def _vertex_sampling(mesh):
+    """:class:`_VertexSampling`, or under MPI :class:`_GatheredVertexSampling`."""
+    from .parallel import is_parallel
+
+    return _GatheredVertexSampling(mesh) if is_parallel(mesh) else _VertexSampling(mesh)
+
+
 def vertex_values(sim, names=None) -> dict:
     """Fields at the mesh vertices (2D), averaged over the elements sharing each vertex.
 
@@ -556,9 +625,12 @@ def vertex_values(sim, names=None) -> dict:
     """
     if sim.mesh.dim != 2:
         raise ValueError(f"vertex_values: needs a 2D mesh, got dim = {sim.mesh.dim}")
-    sampling = _VertexSampling(sim.mesh)
+    sampling = _vertex_sampling(sim.mesh)
+    averaged = sampling.averaged(scalar_fields(sim, names))
+    if averaged is None:  # MPI: rank 0 has the values
+        return None
     out = {"points": sampling.points}
-    out.update(sampling.averaged(scalar_fields(sim, names)))
+    out.update(averaged)
     return out
 
 
@@ -613,7 +685,7 @@ def slice_values(sim, normal: str, at: float, n: int = 101, names=None) -> dict:
     cfs = scalar_fields(sim, _resolve(sim, names, default=PAPER_CONTOUR_FIELDS))
     out = {"axes": ("xyz"[i], "xyz"[j]), "u": u, "v": v, "inside": inside.reshape(U.shape)}
     out.update({name: values.reshape(U.shape)
-                for name, values in _evaluate(cfs, mp, inside).items()})
+                for name, values in _evaluate(cfs, mp, inside, sim.mesh).items()})
     return out
 
 
@@ -697,9 +769,11 @@ def contour_plot(sim, path, names=None, title=None, length_ref: float | None = N
     names = _resolve(sim, names, default=PAPER_CONTOUR_FIELDS)
     if not names:
         raise ValueError("contour_plot: no field to plot")
-    sampling = _VertexSampling(sim.mesh)
-    tris = sampling.triangles()
+    sampling = _vertex_sampling(sim.mesh)
     averaged = sampling.averaged(scalar_fields(sim, names))
+    if averaged is None:  # MPI: only rank 0 draws
+        return None
+    tris = sampling.triangles()
     import matplotlib.tri as mtri
 
     scale = length_ref or 1.0
@@ -771,32 +845,62 @@ class VTKSeries:
         self._sampling = _VertexSampling(sim.mesh)
         points = np.zeros((self._sampling.flat.size, 3), dtype=np.float32)
         points[:, :sim.mesh.dim] = self._sampling.points[self._sampling.flat]
-        self.writer = VTUSeriesWriter(folder, points, self._sampling.cells(), basename)
+        cells = self._sampling.cells()
+        from .parallel import is_parallel
+        # MPI: every rank samples its own elements; rank 0 gathers the element-vertex
+        # points, cells and values (each element is its own cell: plain concatenation)
+        # and alone writes the files
+        self._comm = sim.mesh.comm.mpi4py if is_parallel(sim.mesh) else None
+        if self._comm is not None:
+            parts = self._comm.gather((points, cells), root=0)
+            if self._comm.rank == 0:
+                offset, merged = 0, []
+                for pts, blocks in parts:
+                    merged += [(kind, rows + offset) for kind, rows in blocks]
+                    offset += pts.shape[0]
+                points = np.concatenate([pts for pts, _ in parts])
+                cells = merged
+        self.writer = (VTUSeriesWriter(folder, points, cells, basename)
+                       if self._comm is None or self._comm.rank == 0 else None)
 
     folder = property(lambda self: self.writer.folder)
     basename = property(lambda self: self.writer.basename)
     pvd = property(lambda self: self.writer.pvd)
     _staging = property(lambda self: self.writer._staging)
 
+    def _gathered(self) -> dict | None:
+        """The point data of all ranks on rank 0 (None elsewhere); serial: this rank's."""
+        if self._sampling.flat.size:
+            local = as_point_data(self._sampling.evaluate(self._coefs))
+        else:
+            local = None
+        if self._comm is None:
+            return local
+        parts = [p for p in self._comm.gather(local, root=0) or [] if p is not None]
+        if self._comm.rank != 0:
+            return None
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
     @property
     def series(self) -> list:
         """The written (time [s], file name) pairs."""
-        return self.writer.series
+        return self.writer.series if self.writer is not None else getattr(self, "_mirror", [])
 
     def _check_finite(self) -> None:
         vectors = dict(self.sim.store.gf)
         if "damage" in self.sim.fields:
             vectors["H"] = self.sim.fields["damage"].history
         for sym, gf in vectors.items():
+            from .parallel import gsum
             values = gf.vec.FV().NumPy()
-            if not np.all(np.isfinite(values)):
-                bad = int(np.count_nonzero(~np.isfinite(values)))
+            bad = int(gsum(self.sim.mesh, float(np.count_nonzero(~np.isfinite(values)))))
+            if bad:  # (MPI: on every rank)
                 raise ValueError(f"VTKSeries.write: {sym} has {bad} non-finite value(s) at "
                                  f"t = {self.sim.t:.6g} s; refusing to write")
 
     def _write_file(self, path: Path) -> None:
         """Write the current fields to the VTU file ``path``."""
-        self.writer.write_vtu(path, as_point_data(self._sampling.evaluate(self._coefs)))
+        self.writer.write_vtu(path, self._data)
 
     def write(self, time: float | None = None) -> Path:
         """Write the current fields at ``time`` [s] (default ``sim.t``); returns the .vtu.
@@ -810,19 +914,27 @@ class VTKSeries:
         self._check_finite()
         if self._history is not None:
             self._history.update()
-        return self.writer.write(t, lambda path: self._write_file(path))
+        self._data = self._gathered()  # (collective under MPI)
+        path = None if self.writer is None else self.writer.write(
+            t, lambda path: self._write_file(path))
+        if self._comm is not None:  # every rank knows what was written (pipeline.VTK
+            # decides on it: the ranks must take the same branch)
+            self._mirror = self._comm.bcast(self.series if self.writer else None, root=0)
+        return path
 
     def state(self) -> list:
         """The written (time [s], file name) pairs, JSON-serializable (for a checkpoint)."""
-        return self.writer.state()
+        return self.writer.state() if self.writer is not None else []
 
     def restore(self, series) -> None:
         """Continue the series of a checkpoint (:meth:`VTUSeriesWriter.restore`)."""
-        self.writer.restore(series)
+        if self.writer is not None:
+            self.writer.restore(series)
 
     def close(self) -> None:
         """Remove the staging folder (a later :meth:`write` makes it again)."""
-        self.writer.close()
+        if self.writer is not None:
+            self.writer.close()
 
     def __call__(self, sim, info) -> None:
         """Callback form: write every accepted step (filter with ``scene.output_times``)."""
@@ -941,7 +1053,9 @@ class SeriesRecorder:
                 value /= self.volume
             row[name] = value
         if "damage" in sim.fields:
-            row["d_max"] = float(np.max(self._sampling.samples(self._d)))
+            from .parallel import gmax
+            s = self._sampling.samples(self._d) if self._sampling.flat.size else np.zeros(0)
+            row["d_max"] = gmax(sim.mesh, float(np.max(s, initial=-np.inf)))
         return row
 
     def record(self, time: float | None = None) -> dict:
@@ -1090,25 +1204,35 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
     dict
         Plain Python numbers, strings, lists and dicts; non-finite values become None.
     """
+    from .parallel import gmax, gmin, gsum, is_parallel
+    par = is_parallel(sim.mesh)
     out = {"name": getattr(sim.scene, "name", ""), "physics": list(sim.fields),
-           "dim": int(sim.mesh.dim), "elements": int(sim.mesh.ne),
-           "vertices": int(sim.mesh.nv),
-           "ndof": {s: int(gf.space.ndof) for s, gf in sim.store.gf.items()},
+           "dim": int(sim.mesh.dim), "elements": int(gsum(sim.mesh, sim.mesh.ne)),
+           # MPI: each vertex once (the P1 dofs' global count)
+           "vertices": int(_global_vertices(sim.mesh) if par else sim.mesh.nv),
+           "ndof": {s: int(gf.space.ndofglobal if par else gf.space.ndof)
+                    for s, gf in sim.store.gf.items()},
            "time": float(sim.t), "steps": int(sim.step_count)}
     names = [n for n in ("T", "phi", "d", "P11", "P22", "P12", "psi_el") if _available(sim, n)]
     if names:
         sampling = _VertexSampling(sim.mesh)
-        for name, v in sampling.evaluate(scalar_fields(sim, names)).items():
+        cfs = scalar_fields(sim, names)
+        values = (sampling.evaluate(cfs) if sampling.flat.size
+                  else {n: np.zeros(0) for n in cfs})
+        hi = lambda v: gmax(sim.mesh, float(np.max(v, initial=-np.inf)))  # noqa: E731
+        lo = lambda v: gmin(sim.mesh, float(np.min(v, initial=np.inf)))  # noqa: E731
+        for name, v in values.items():
             if name in ("T", "phi"):
-                out[f"{name}_min"] = _finite_or_none(np.min(v))
-                out[f"{name}_max"] = _finite_or_none(np.max(v))
+                out[f"{name}_min"] = _finite_or_none(lo(v))
+                out[f"{name}_max"] = _finite_or_none(hi(v))
             elif name in ("d", "psi_el"):
-                out[f"{name}_max"] = _finite_or_none(np.max(v))
+                out[f"{name}_max"] = _finite_or_none(hi(v))
             else:
-                out[f"{name}_abs_max"] = _finite_or_none(np.max(np.abs(v)))
+                out[f"{name}_abs_max"] = _finite_or_none(hi(np.abs(v)))
     if "damage" in sim.fields:
         h = sim.fields["damage"].history.vec.FV().NumPy()
-        out["H_max"] = _finite_or_none(np.max(h)) if h.size else 0.0
+        h_max = gmax(sim.mesh, float(np.max(h, initial=-np.inf)))
+        out["H_max"] = _finite_or_none(h_max) if h_max != -np.inf else 0.0
     newton: dict = {}
     block_wall: dict = {}
     block_factorizations: dict = {}
@@ -1140,6 +1264,14 @@ def summary(sim, wall_time: float | None = None, series: SeriesRecorder | None =
     if series is not None:
         out.update(series.digest())
     return out
+
+
+def _global_vertices(mesh) -> int:
+    """Vertices of a distributed mesh, each once (a vertex on a subdomain interface is on
+    every rank holding it): the global number of P1 dofs."""
+    from ngsolve import H1
+
+    return int(H1(mesh, order=1).ndofglobal)
 
 
 def write_summary(path, data: dict) -> Path:

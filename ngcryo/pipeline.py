@@ -123,8 +123,10 @@ class RunLoop:
 
     @property
     def stopping(self) -> bool:
-        """``should_stop()`` now."""
-        return bool(self._should_stop())
+        """``should_stop()`` now (MPI: on any rank, so that all stop together)."""
+        from .parallel import gany
+
+        return gany(self.sim.mesh, bool(self._should_stop()))
 
     @property
     def wall(self) -> float:
@@ -255,6 +257,10 @@ class Profiles(Output):
         self.recorder(loop.sim, info)
 
     def finish(self, loop):
+        from .parallel import is_root
+
+        if not is_root(loop.sim.mesh):  # MPI: the profiles are on every rank; rank 0 writes
+            return
         self.recorder.write_csv(self.folder / f"{self.stem}.csv", t_ref=self.t_ref)
         self.recorder.plot(self.folder / f"{self.stem}.png", t_ref=self.t_ref)
 
@@ -277,10 +283,14 @@ class Series(Output):
     def setup(self, loop):
         from .output import SeriesRecorder
 
-        self.recorder = SeriesRecorder(loop.sim, self.path)
+        from .parallel import is_root
+
+        # MPI: every rank computes the rows (collective integrals), rank 0 writes them
+        self.recorder = SeriesRecorder(loop.sim, self.path if is_root(loop.sim.mesh) else None)
 
     def start(self, loop):
-        self.recorder.start()  # the header; one row per accepted step follows
+        if self.recorder.path is not None:
+            self.recorder.start()  # the header; one row per accepted step follows
 
     def restore(self, loop, arrays, extra):
         # (rows after the checkpoint, written by the killed run, are dropped and redone)
@@ -290,7 +300,7 @@ class Series(Output):
         self.recorder(loop.sim, info)
 
     def finish(self, loop):
-        if self.plot_path is not None:
+        if self.plot_path is not None and self.recorder.path is not None:
             self.recorder.plot(self.plot_path, title=self.title, t_ref=self.t_ref)
 
     def checkpoint_arrays(self):
@@ -352,7 +362,10 @@ class Contours(Output):
         from .output import contour_plot
 
         tau = sim.t / self.t_ref
-        (self.folder / "evolution").mkdir(exist_ok=True)
+        from .parallel import is_root
+
+        if is_root(sim.mesh):
+            (self.folder / "evolution").mkdir(exist_ok=True)
         contour_plot(sim, self.folder / "evolution" / f"contours_tau{tau:.4g}.png",
                      title=f"{self.name}, t = {sim.t:.4g} s (tau = {tau:.4g})",
                      slices=self.slices)
@@ -469,17 +482,23 @@ class Checkpoints(Output):
         checkpoint.save(loop.sim, self.folder, arrays, extra)
 
     def setup(self, loop):
+        from .parallel import rank_folder
+
         self._last = time.perf_counter()
+        self.folder = rank_folder(loop.sim.mesh, self.folder)  # MPI: rank<r>/, same partition
 
     def step(self, loop, info):
+        from .parallel import gany
+
         sim = loop.sim
         now = time.perf_counter()
         restart_point = loop.at_output or sim.step_count % self.every == 0
         if restart_point:
             sim.refresh_tangents()
-        if loop.stopping or (restart_point and (
+        # MPI: the wall-time test differs between ranks: save on all if on any
+        if loop.stopping or gany(sim.mesh, restart_point and (
                 loop.at_output or self.write_every
-                or (self.wall and now - self._last >= self.wall))):
+                or bool(self.wall and now - self._last >= self.wall))):
             self.save(loop)
             self._last = now
 

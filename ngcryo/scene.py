@@ -508,7 +508,8 @@ class Scene:
         mesh = self.mesh
         if mesh is None or not all(hasattr(mesh, a) for a in ("ne", "dim", "GetBoundaries")):
             raise ValueError(f"Scene.mesh = {mesh!r}: must be an ngsolve.Mesh")
-        if mesh.ne == 0:
+        from .parallel import gsum
+        if gsum(mesh, mesh.ne) == 0:  # (MPI: rank 0 of a distributed mesh holds none)
             raise ValueError("Scene.mesh has no elements")
         if mesh.dim not in (2, 3):
             raise ValueError(f"Scene.mesh.dim = {mesh.dim}: must be 2 or 3")
@@ -686,9 +687,12 @@ def _sample(value, mesh, vertices=None):
     try:
         if getattr(value, "dim", 1) != 1:
             return None
-        pts = np.array([v.point for v in mesh.vertices])
+        from .parallel import vertex_points
+        pts = vertex_points(mesh)
         if vertices is not None:
             pts = pts[np.asarray(vertices, dtype=int)]
+        if pts.shape[0] == 0:  # (MPI: a rank without vertices)
+            return np.zeros(0)
         coords = [np.ascontiguousarray(pts[:, k]) for k in range(mesh.dim)]
         return np.asarray(value(mesh(*coords)), dtype=float).ravel()
     except Exception:  # not evaluable on this mesh
@@ -705,9 +709,11 @@ def _check_orientation(mesh) -> None:
 
     signed = Integrate(Det(specialcf.JacobianMatrix(mesh.dim)), mesh, element_wise=True)
     det = np.asarray(signed.NumPy() if hasattr(signed, "NumPy") else signed, dtype=float)
+    from .parallel import gmax
     if not np.all(np.isfinite(det)):
         raise ValueError("Scene.mesh has elements with non-finite vertex coordinates")
-    scale = float(np.max(np.abs(det)))
+    # MPI: the elements of this rank (none on rank 0), scaled by the global largest
+    scale = gmax(mesh, float(np.max(np.abs(det), initial=0.0)))
     degenerate = np.flatnonzero(np.abs(det) <= 1e-12 * scale)
     if degenerate.size:
         raise ValueError(f"Scene.mesh has {degenerate.size} degenerate element(s) (zero "

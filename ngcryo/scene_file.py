@@ -999,7 +999,7 @@ def _timing(r, t, end_time, dt, material):
 def _linear_solver(r, table):
     """``solver.linear_solver``: field -> a value of ``NewtonOptions.linear_solver`` for the
     block that solves the field (``"direct"``, ``"direct-gmres"``, ``"gmres-jacobi"``,
-    ``"cg-jacobi"``)."""
+    ``"cg-jacobi"``, ``"gmres-bddc"``, ``"cg-bddc"``)."""
     from .solvers.newton import LINEAR_SOLVERS
 
     r.keys(table, PHYSICS, "solver.linear_solver")
@@ -1007,8 +1007,8 @@ def _linear_solver(r, table):
         if choice not in LINEAR_SOLVERS:
             r.fail(f"solver.linear_solver.{f}", choice,
                    f"allowed: {', '.join(LINEAR_SOLVERS)}")
-        if choice == "cg-jacobi" and f not in ("mechanics", "damage"):
-            r.fail(f"solver.linear_solver.{f}", choice, "cg-jacobi needs a symmetric "
+        if choice in ("cg-jacobi", "cg-bddc") and f not in ("mechanics", "damage"):
+            r.fail(f"solver.linear_solver.{f}", choice, f"{choice} needs a symmetric "
                    "tangent (mechanics, damage); use gmres-jacobi or direct")
     return dict(table)
 

@@ -33,6 +33,7 @@ from ngsolve import VERTEX, CoefficientFunction, NodeId, Parameter
 
 from .diagnostics import stop_message
 from .errors import BoundsError, ConvergenceError, SimulationError
+from .parallel import gmax, gmin, gsum
 from .physics import field_classes
 from .physics.base import Context
 from .scene import AUTO_REAL_NDOF, Scene
@@ -273,12 +274,15 @@ class Simulation:
         checked = list(symbols or self.store.gf)
         for sym in checked:
             values = self.store.gf[sym].vec.FV().NumPy()
-            if not np.all(np.isfinite(values)):
-                raise self._bounds_error(sym, f"{sym} has {int(np.sum(~np.isfinite(values)))}"
-                                         f" non-finite values of {values.size}")
+            # MPI: every rank raises or none (the reductions are collective)
+            bad = int(gsum(self.mesh, float(np.sum(~np.isfinite(values)))))
+            if bad:
+                raise self._bounds_error(sym, f"{sym} has {bad} non-finite values of "
+                                         f"{int(gsum(self.mesh, values.size))}")
             bounds = self.store.owner[sym].bounds.get(sym)
             if bounds is not None:
-                lo, hi = float(values.min()), float(values.max())
+                lo = gmin(self.mesh, float(values.min(initial=np.inf)))
+                hi = gmax(self.mesh, float(values.max(initial=-np.inf)))
                 if lo < bounds[0] - tol or hi > bounds[1] + tol:
                     raise self._bounds_error(sym, f"{sym} left [{bounds[0]:g}, {bounds[1]:g}] "
                                              f"beyond bounds_tol = {tol}: min {lo:.4g}, "
@@ -343,17 +347,28 @@ class Simulation:
         rg = block.ranges[block.symbols.index("u")]
         vertices = {v.nr for el in self.mesh.Boundaries(region).Elements() for v in el.vertices}
         dofs = [V.GetDofNrs(NodeId(VERTEX, v))[component] for v in vertices]
-        return float(np.sum(r.FV().NumPy()[rg][dofs]))
+        # MPI: r of Apply is distributed (each rank its elements' part): the sum of the
+        # local parts over the ranks is the global sum, each shared dof counted once
+        return float(gsum(self.mesh, float(np.sum(r.FV().NumPy()[rg][dofs]))))
 
 
 def _compile_mode(mode: str, store) -> str:
     """``Scene.compile`` with ``"auto"`` resolved by the number of unknowns."""
     if mode != "auto":
         return mode
-    ndof = sum(space.ndof for space in store.spaces.values())
+    from .parallel import is_parallel
+    # MPI: the global count, so that every rank compiles the same way
+    par = is_parallel(store.mesh)
+    ndof = sum(space.ndofglobal if par else space.ndof for space in store.spaces.values())
     return "real" if ndof > AUTO_REAL_NDOF else "fast"
 
 
 def _diameter(mesh) -> float:
-    pts = np.array([v.point for v in mesh.vertices])
-    return float(math.sqrt(np.sum((pts.max(axis=0) - pts.min(axis=0)) ** 2)))
+    from .parallel import is_parallel, vertex_points
+    pts = vertex_points(mesh)
+    if not is_parallel(mesh):
+        return float(math.sqrt(np.sum((pts.max(axis=0) - pts.min(axis=0)) ** 2)))
+    # MPI: the global extent per coordinate (rank 0 holds no vertices)
+    hi = [gmax(mesh, float(pts[:, k].max(initial=-np.inf))) for k in range(pts.shape[1])]
+    lo = [gmin(mesh, float(pts[:, k].min(initial=np.inf))) for k in range(pts.shape[1])]
+    return float(math.sqrt(sum((h - l) ** 2 for h, l in zip(hi, lo))))

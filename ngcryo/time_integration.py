@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from .parallel import gmax
+
 from .errors import ConvergenceError
 
 __all__ = ["CHANGE_CONTROL_FLOOR", "StepController", "StepPredictor", "Substepper",
@@ -349,7 +351,8 @@ class Substepper:
                       *((self._before2[sym],) if order == 2 else ()))
             guess = sum(c * v.FV().NumPy() for c, v in zip(weights, levels))
             new = self.store.gf[sym].vec.FV().NumPy()
-            estimate = factor * float(np.max(np.abs(new - guess), initial=0.0))
+            estimate = factor * gmax(self.store.mesh,
+                                     float(np.max(np.abs(new - guess), initial=0.0)))
             worst = max(worst, estimate / tol)
         return worst, order
 
@@ -475,7 +478,8 @@ class StepController:
             if sym in store.gf:
                 old = start[sym] if sym in start else store.gf_old[sym].vec
                 diff = store.gf[sym].vec.FV().NumPy() - old.FV().NumPy()
-                ratio = max(ratio, float(np.max(np.abs(diff), initial=0.0)) / target)
+                ratio = max(ratio, gmax(store.mesh, float(np.max(np.abs(diff), initial=0.0)))
+                            / target)
         return ratio
 
     def overshoots(self, change: float, dt: float) -> bool:

@@ -64,11 +64,15 @@ class DamageField(Field):
     def check(self, store, full: bool):
         """A non-finite history H (e.g. ln J of an inverted element), at full steps; it is
         blamed on the mechanics block, whose state defines it."""
+        from ..parallel import gsum
         h = self.history.vec.FV().NumPy()
-        if not full or np.all(np.isfinite(h)):
+        if not full:
             return None
-        return ("H", f"the damage history H has {int(np.sum(~np.isfinite(h)))} non-finite "
-                f"values of {h.size} (integration points)", "u")
+        bad = int(gsum(store.mesh, float(np.sum(~np.isfinite(h)))))  # MPI: on every rank
+        if not bad:
+            return None
+        return ("H", f"the damage history H has {bad} non-finite "
+                f"values of {int(gsum(store.mesh, h.size))} (integration points)", "u")
 
     def quantity(self, name: str, state: State, ctx: Context):
         if name == "H":
@@ -134,7 +138,12 @@ class DamageField(Field):
                 for s, v in current.items():
                     store.gf[s].vec.FV().NumPy()[:] = v
         new = np.maximum(self.history_old.vec.FV().NumPy(), peak)
-        growth = float(np.max(new - self.history.vec.FV().NumPy())) if new.size else 0.0
+        from ..parallel import gmax
+        # MPI: the block is solved on every rank or on none (before_solve)
+        growth = gmax(self._irs.mesh, float(np.max(new - self.history.vec.FV().NumPy(),
+                                                   initial=-np.inf)))
+        if growth == -np.inf:  # (no integration point on any rank)
+            growth = 0.0
         self.history.vec.FV().NumPy()[:] = new
         return growth
 
@@ -171,6 +180,8 @@ class DamageField(Field):
         d = gf_d.vec.FV().NumPy()
         lo = d_old.vec.FV().NumPy()
         projected = np.clip(np.maximum(d, lo), 0.0, 1.0)
-        self.last_projection = float(np.max(np.abs(projected - d))) if d.size else 0.0
+        from ..parallel import gmax
+        self.last_projection = gmax(gf_d.space.mesh, float(np.max(np.abs(projected - d),
+                                                                  initial=0.0)))
         d[:] = projected
 

@@ -99,11 +99,18 @@ class MechanicsField(Field):
         """The pinned displacement components (``Scene.pins``) at the nearest vertices."""
         if not scene.pins:
             return {}
+        from ..parallel import gmin, vertex_points
         V = spaces["u"]
-        pts = np.array([v.point for v in mesh.vertices])
+        pts = vertex_points(mesh)
         dofs = []
         for pin in scene.pins:
-            vnr = int(np.argmin(np.sum((pts - np.array(pin.point)) ** 2, axis=1)))
+            dist = np.sum((pts[:, :len(pin.point)] - np.array(pin.point)) ** 2, axis=1)
+            # MPI: the globally nearest vertex, on every rank that has it (a vertex on a
+            # subdomain interface is pinned in each copy)
+            nearest = gmin(mesh, float(dist.min(initial=np.inf)))
+            if dist.size == 0 or dist.min() > nearest:
+                continue
+            vnr = int(np.argmin(dist))
             comp_dofs = V.GetDofNrs(NodeId(VERTEX, vnr))
             dofs += [comp_dofs[c] for c in pin.components]
         return {"u": dofs}
@@ -117,12 +124,14 @@ class MechanicsField(Field):
             self._det_F = (GridFunction(space), J.Compile())
         work, J = self._det_F
         work.Interpolate(J)
+        from ..parallel import gmin, gsum
         values = work.vec.FV().NumPy()
-        bad = int(np.sum(~(values > 0.0)))  # NaN counts as inverted
+        bad = int(gsum(store.mesh, float(np.sum(~(values > 0.0)))))  # NaN counts as inverted
         if not bad:
             return None
-        lowest = float(np.min(values[np.isfinite(values)], initial=np.inf))
-        return ("u", f"u: det(I + grad u) <= 0 at {bad} of {values.size} integration points "
+        lowest = gmin(store.mesh, float(np.min(values[np.isfinite(values)], initial=np.inf)))
+        size = int(gsum(store.mesh, values.size))
+        return ("u", f"u: det(I + grad u) <= 0 at {bad} of {size} integration points "
                 f"(min {lowest:.3g}): inverted elements", "u")
 
     def quantity(self, name: str, state: State, ctx: Context):

@@ -15,6 +15,7 @@ import numpy as np
 from ngsolve import BilinearForm, CoefficientFunction, FESpace, GridFunction, Variation
 
 from ..compiling import compiled
+from ..parallel import is_parallel
 from ..physics.base import Context
 from ..store import FieldStore
 from .newton import (ITERATIVE_SOLVERS, NewtonOptions, NewtonReport, matching_available,
@@ -25,13 +26,15 @@ __all__ = ["Block", "DirichletBC", "available_inverse"]
 _PARDISO = None
 
 
-def available_inverse(symmetric: bool, dim: int = 2) -> str:
+def available_inverse(symmetric: bool, dim: int = 2, parallel: bool = False) -> str:
     """Direct solver for a block (a key of ``newton.DIRECT_SOLVERS``): pardiso when MKL is
     loadable (``pardiso-symmetric`` for a symmetric form; on a 3D mesh (``dim`` 3)
     ``pardiso-matching``, whose scaling and weighted matching keep the 3D u--p tangent's
     pivots unperturbed, where NGSolve's MKL wrapper allows it), else sparsecholesky
     (symmetric) or umfpack."""
     global _PARDISO
+    if parallel:  # a distributed mesh (MPI): gathered to rank 0 and factorized there
+        return "masterinverse"
     if _PARDISO is None:
         try:
             from ngsolve import H1, BilinearForm as _BF, dx
@@ -106,14 +109,22 @@ class Block:
             for f, (state, old) in zip(self.fields, states):
                 self.a += _integrals(f.residual_terms(state, tests, old, ctx), compile)
         # the linear solver of the tangent systems (NewtonOptions.linear_solver)
-        self.inverse = available_inverse(self.symmetric, ctx.mesh.dim)
+        self.inverse = available_inverse(self.symmetric, ctx.mesh.dim,
+                                         is_parallel(ctx.mesh))
         choice = self.options.linear_solver
-        if choice == "cg-jacobi" and not self.symmetric:
-            raise ValueError(f"NewtonOptions.linear_solver = 'cg-jacobi' for block "
+        if choice.startswith("cg-") and not self.symmetric:
+            raise ValueError(f"NewtonOptions.linear_solver = {choice!r} for block "
                              f"{self.name!r}: its tangent is not symmetric; use "
                              "'gmres-jacobi' or 'direct'")
         if choice in ITERATIVE_SOLVERS:
             self.inverse = choice
+        self.preconditioner = None
+        if choice.endswith("-bddc"):
+            from ngsolve import Preconditioner
+
+            # registered before the first assembly, it follows AssembleLinearization. NB:
+            # built on the space's own free dofs, not the block's (pins are not excluded)
+            self.preconditioner = Preconditioner(self.a, "bddc")
 
         self.freedofs = self.fes.FreeDofs()
         for s, dofs in (fixed_dofs or {}).items():
@@ -200,6 +211,8 @@ class Block:
             self.predictor()
         self.load()
         scales = [self.store.owner[s].scale(s, self.ctx) for s in self.symbols]
+        if self.preconditioner is not None:  # (a checkpoint's load clears the cache)
+            self.solver_cache["preconditioner"] = self.preconditioner
         report = newton_solve(self.a, self.gf, self.freedofs, self.ranges, scales,
                               self.inverse, self.options, self.dirichlet_target(t), self.name,
                               None if first_pass else self.reference_norms, self.solver_cache)

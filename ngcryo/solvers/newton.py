@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceError
+from ..parallel import gany, gmax, gsum, is_parallel, master_mask
 from .options_check import require_bool, require_choice, require_int, require_number
 
 __all__ = ["NewtonOptions", "NewtonReport", "newton_solve"]
@@ -53,8 +54,10 @@ MONOTONICITY_TESTS = ("residual", "correction")
 #: NewtonOptions.linear_solver: ``"direct"`` (the block's direct solver, ``DIRECT_SOLVERS``
 #: via ``block.available_inverse``), ``"direct-gmres"`` (the same, with a fresh tangent
 #: solved first by GMRes preconditioned by the kept factorization, :class:`LaggedInverse`)
-#: or a Krylov method preconditioned by the tangent's diagonal (``ITERATIVE_SOLVERS``)
-LINEAR_SOLVERS = ("direct", "direct-gmres", "cg-jacobi", "gmres-jacobi")
+#: or a Krylov method preconditioned by the tangent's diagonal or by NGSolve's BDDC
+#: (``ITERATIVE_SOLVERS``; the parallel solvers of a distributed mesh, docs/parallel.md)
+LINEAR_SOLVERS = ("direct", "direct-gmres", "cg-jacobi", "gmres-jacobi", "cg-bddc",
+                  "gmres-bddc")
 
 
 @dataclass(frozen=True)
@@ -76,8 +79,10 @@ class NewtonOptions:
     ``"cg-jacobi"`` (symmetric positive definite blocks: damage) and ``"gmres-jacobi"``
     solve them by CG or GMRes preconditioned by the tangent's diagonal to the relative
     residual ``KRYLOV_TOLERANCE``, a solve that misses ``SOLVE_TOLERANCE`` falling back to
-    a direct solver (``FALLBACK_SOLVERS``). On the 3D kidney solid the thermal+freezing and
-    damage tangents are mass-dominated and converge in a few tens of iterations at a
+    a direct solver (``FALLBACK_SOLVERS``); ``"cg-bddc"`` and ``"gmres-bddc"`` the same
+    with NGSolve's BDDC preconditioner registered on the block's form (no fallback in
+    serial; on a distributed mesh every fallback is ``masterinverse``). On the 3D kidney
+    solid the thermal+freezing and damage tangents are mass-dominated and converge in a few tens of iterations at a
     fraction of a factorization's time; the u--p saddle point does not (benchmarks/
     RESULTS.md, "solvers-3d").
 
@@ -143,31 +148,85 @@ class NewtonReport:
     residuals: list = field(default_factory=list)
 
 
-def _norm_selectors(free, ranges):
+class _Dofs:
+    """How this rank reads a block's vectors. Serial: the local entries as they are. MPI
+    (a distributed mesh): the cumulated values (a distributed vector, e.g. a residual of
+    ``Apply``, is cumulated into a work copy), sums over the ranks counting each shared dof
+    once (its master's mask), maxima over the ranks."""
+
+    def __init__(self, gf):
+        self.mesh = gf.space.mesh
+        self.parallel = is_parallel(self.mesh)
+        self.master = master_mask(gf.space) if self.parallel else None
+        self.work = gf.vec.CreateVector() if self.parallel else None
+
+    def values(self, vec):
+        """numpy array of the consistent values of ``vec`` (a view in serial)."""
+        if not self.parallel:
+            return vec.FV().NumPy()
+        from ngsolve.la import PARALLEL_STATUS
+
+        if vec.GetParallelStatus() != PARALLEL_STATUS.DISTRIBUTED:
+            return vec.FV().NumPy()
+        self.work.data = vec
+        self.work.Cumulate()
+        return self.work.FV().NumPy()
+
+    def sum(self, x):
+        return gsum(self.mesh, x) if self.parallel else x
+
+    def max(self, x: float) -> float:
+        return gmax(self.mesh, x) if self.parallel else x
+
+
+def _set_cumulated(vec) -> None:
+    """Mark a parallel vector whose entries were written from numpy (consistent on every
+    rank) as cumulated; nothing in serial."""
+    from ngsolve.la import PARALLEL_STATUS
+
+    if vec.GetParallelStatus() != PARALLEL_STATUS.NOT_PARALLEL:
+        vec.SetParallelStatus(PARALLEL_STATUS.CUMULATED)
+
+
+def _norm_selectors(free, ranges, master=None):
     """Per symbol, what :func:`_norms` reads: its slice of the dof vector, and a 0/1 mask of
-    its free entries unless all are free (a slice is a view: no copy)."""
+    its free entries unless all are free (a slice is a view: no copy). MPI: the mask also
+    keeps only the dofs this rank is master of (each shared dof counted once)."""
     out = []
     for rg in ranges:
         f = free[rg]
-        out.append((rg, None if f.all() else f.astype(float)))
+        if master is not None:
+            out.append((rg, f.astype(float) * master[rg]))
+        else:
+            out.append((rg, None if f.all() else f.astype(float)))
     return out
 
 
-def _norms(vec_np, selectors):
+def _norms(vec_np, selectors, dofs=None):
     """Euclidean norm of the free entries of each symbol (``selectors``: from
-    :func:`_norm_selectors`). 4 ms -> 1 ms per symbol at 362k dofs against fancy indexing."""
+    :func:`_norm_selectors`). 4 ms -> 1 ms per symbol at 362k dofs against fancy indexing.
+    MPI (``dofs``): of the global vector (one reduction for all symbols)."""
     out = []
     for rg, mask in selectors:
         v = vec_np[rg] if mask is None else vec_np[rg] * mask
-        out.append(math.sqrt(float(np.dot(v, v))))
-    return out
+        out.append(float(np.dot(v, v)))
+    if dofs is not None and dofs.parallel:
+        out = list(dofs.sum(np.array(out)))
+    return [math.sqrt(float(s)) for s in out]
 
 
-def _solve_error(mat, rhs, solution, sign, free, work) -> float:
+def _solve_error(mat, rhs, solution, sign, free, work, dofs=None) -> float:
     """|A (sign x) - b| / |b| on the free dofs: how well a direct solve did (0 for b = 0)."""
     work.data = mat * solution
     work.data *= sign
     work.data -= rhs
+    if dofs is not None and dofs.parallel:
+        mask = free * dofs.master
+        b = dofs.values(rhs) * mask
+        bb = float(np.dot(b, b))
+        e = dofs.values(work) * mask
+        bb, ee = dofs.sum(np.array([bb, float(np.dot(e, e))]))
+        return 0.0 if bb == 0.0 else math.sqrt(ee / bb)
     b = rhs.FV().NumPy()[free]
     b_norm = float(np.linalg.norm(b))
     if b_norm == 0.0:
@@ -175,8 +234,12 @@ def _solve_error(mat, rhs, solution, sign, free, work) -> float:
     return float(np.linalg.norm(work.FV().NumPy()[free])) / b_norm
 
 
-def _scaled_norm(vec_np, ranges, scales) -> float:
+def _scaled_norm(vec_np, ranges, scales, dofs=None) -> float:
     """sqrt(sum_s (|x_s|_2 / scale_s)^2): a dof vector's length in the symbols' units."""
+    if dofs is not None and dofs.parallel:
+        sq = dofs.sum(np.array([float(np.dot(vec_np[rg] * dofs.master[rg], vec_np[rg]))
+                                for rg in ranges]))
+        return math.sqrt(sum((float(s) ** 0.5 / sc) ** 2 for s, sc in zip(sq, scales)))
     return math.sqrt(sum((float(np.dot(vec_np[rg], vec_np[rg])) ** 0.5 / sc) ** 2
                          for rg, sc in zip(ranges, scales)))
 
@@ -214,16 +277,21 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         free = np.array(list(freedofs), dtype=bool)
         if cache is not None:
             cache["free"] = free
+    dofs = cache.get("dofs") if cache is not None else None
+    if dofs is None:
+        dofs = _Dofs(gf)
+        if cache is not None:
+            cache["dofs"] = dofs
     selectors = cache.get("norm_selectors") if cache is not None else None
     if selectors is None:
-        selectors = _norm_selectors(free, ranges)
+        selectors = _norm_selectors(free, ranges, dofs.master)
         if cache is not None:
             cache["norm_selectors"] = selectors
     report = NewtonReport()
 
     if dirichlet_target is not None:
         lift = np.where(free, 0.0, dirichlet_target - w.FV().NumPy())
-        lifting = np.any(lift != 0.0)
+        lifting = gany(dofs.mesh, np.any(lift != 0.0)) if dofs.parallel else np.any(lift != 0.0)
     else:
         lifting = False
 
@@ -244,8 +312,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         correction = w.CreateVector()  # the simplified correction J^-1 F(trial)
     kept_correction = False  # correction = inv * r at the current w, with the kept inv
     for it in range(options.max_its):
-        rn = r.FV().NumPy()
-        norms = _norms(rn, selectors)
+        rn = dofs.values(r)
+        norms = _norms(rn, selectors, dofs)
         report.residuals.append(norms)
         if not all(math.isfinite(n) for n in norms):
             raise ConvergenceError(f"Newton ({name}): non-finite residual at iteration {it}: "
@@ -295,9 +363,11 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 inv = cache["inverse"]
             if lifting:
                 du.FV().NumPy()[:] = lift
+                _set_cumulated(du)
                 r.data += a.mat * du  # linearized residual at w + lift
                 w_trial.data = inv * r
-                du.FV().NumPy()[:] = lift - w_trial.FV().NumPy()
+                du.FV().NumPy()[:] = lift - dofs.values(w_trial)
+                _set_cumulated(du)
             elif kept_correction and not fresh:  # computed by the last step's test
                 du.data = -1.0 * correction
             else:
@@ -307,7 +377,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 break
             # the solve of a fresh factorization: rhs r, solution w_trial (lifting) or -du
             error = _solve_error(a.mat, r, w_trial if lifting else du,
-                                 1.0 if lifting else -1.0, free, check)
+                                 1.0 if lifting else -1.0, free, check, dofs)
             if error <= SOLVE_TOLERANCE:
                 if lagged and inv.iterations > LAGGED_REFRESH:  # the kept one has aged
                     cache["refresh"] = True
@@ -319,6 +389,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
                 renew = True
                 continue
             fallback = FALLBACK_SOLVERS.get(inverse)
+            if dofs.parallel:  # MPI: the one direct solver of a distributed matrix
+                fallback = None if inverse == "masterinverse" else "masterinverse"
             if fallback is None or cache is None:
                 raise ConvergenceError(
                     f"Newton ({name}): the {inverse} solve of the tangent has relative "
@@ -330,10 +402,10 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             cache.pop("inverse", None)
         first_lift = lifting
         kept_correction = have_correction = False
-        dun = du.FV().NumPy()
-        du_norm = _scaled_norm(dun, ranges, scales) if by_correction else 0.0
-        small = fresh and all(float(np.max(np.abs(dun[rg]), initial=0.0)) <= options.xtol * sc
-                              for rg, sc in zip(ranges, scales))
+        dun = dofs.values(du)
+        du_norm = _scaled_norm(dun, ranges, scales, dofs) if by_correction else 0.0
+        small = fresh and all(dofs.max(float(np.max(np.abs(dun[rg]), initial=0.0)))
+                              <= options.xtol * sc for rg, sc in zip(ranges, scales))
         merit = math.sqrt(sum(n * n for n in norms))
         # the residuals of different symbols carry different units; weighted by the symbols'
         # scales they become work-like and comparable (a full step that trades a large
@@ -347,7 +419,7 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         for _ in range(options.max_backtracks if fresh else 1):
             w_trial.data = w + alpha * du
             a.Apply(w_trial, r)
-            trial_norms = _norms(r.FV().NumPy(), selectors)
+            trial_norms = _norms(dofs.values(r), selectors, dofs)
             finite = all(math.isfinite(n) for n in trial_norms)
             trial_merit = math.sqrt(sum(n * n for n in trial_norms))
             trial_work = math.sqrt(sum((sc * n) ** 2 for sc, n in zip(scales, trial_norms)))
@@ -355,7 +427,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
             if by_correction and fresh and finite and du_norm > 0.0:
                 correction.data = inv * r
                 have_correction = True
-                theta = _scaled_norm(correction.FV().NumPy(), ranges, scales) / du_norm
+                theta = _scaled_norm(dofs.values(correction), ranges, scales,
+                                     dofs) / du_norm
                 natural = theta <= 1.0 - alpha / 4.0
             if load_step and alpha == 1.0:  # see NewtonOptions.first_step_growth
                 factor = options.first_step_growth
@@ -389,6 +462,8 @@ def newton_solve(a, gf, freedofs, ranges, scales, inverse, options: NewtonOption
         if first_lift:  # a cut-back lifting step leaves part of the Dirichlet increment
             lift *= 1.0 - alpha
             lifting = bool(np.any(lift != 0.0))
+            if dofs.parallel:
+                lifting = gany(dofs.mesh, lifting)
         w.data = w_trial
         if small and alpha == 1.0:
             report.iterations = it + 1
@@ -435,6 +510,8 @@ UPDATABLE = ("sparsecholesky", "pardiso", "pardiso-symmetric", "pardiso-matching
 #: 0.19 s (pardiso non-symmetric on the full matrix: 6.3, 3.8, 0.04 s, twice the fill).
 #: The blocks of a 3D mesh take it for a symmetric tangent (``block.available_inverse``)
 DIRECT_SOLVERS = {
+    # MPI: the matrix gathered to rank 0 and factorized there (NGSolve's masterinverse)
+    "masterinverse": ("masterinverse", {}),
     "sparsecholesky": ("sparsecholesky", {}),
     "umfpack": ("umfpack", {}),
     "pardiso": ("pardiso", {"ordering": "metis", "refinement": 0}),
@@ -491,7 +568,38 @@ KRYLOV_MAXITER = 500
 
 #: iterative solvers: name -> Krylov method of ``ngsolve.krylovspace``, preconditioned by
 #: the diagonal of the tangent (Jacobi); see NewtonOptions.linear_solver
-ITERATIVE_SOLVERS = {"cg-jacobi": "CGSolver", "gmres-jacobi": "GMResSolver"}
+ITERATIVE_SOLVERS = {"cg-jacobi": "CGSolver", "gmres-jacobi": "GMResSolver",
+                     # NGSolve's BDDC, registered on the block's form (Block.__init__)
+                     "cg-bddc": "CGSolver", "gmres-bddc": "GMResSolver"}
+
+
+def parallel_jacobi(mat, freedofs):
+    """Jacobi of a ParallelMatrix: the inverse of its global diagonal (the local diagonals
+    summed over the ranks sharing a dof) on the free dofs, as a C2C operator (the input is
+    cumulated first, the output is cumulated; D2C would apply the local diagonal to the
+    distributed input and call that cumulated: wrong)."""
+    from ngsolve.la import DiagonalMatrix, ParallelMatrix
+
+    local = mat.local_mat
+    rows, cols, vals = local.COO()
+    rows, cols, vals = (np.asarray(a) for a in (rows, cols, vals))
+    on_diag = rows == cols
+    diag = mat.CreateColVector()  # distributed: the local diagonal
+    d = np.zeros(local.height)
+    np.add.at(d, rows[on_diag], vals[on_diag])
+    diag.FV().NumPy()[:] = d
+    from ngsolve.la import PARALLEL_STATUS
+
+    diag.SetParallelStatus(PARALLEL_STATUS.DISTRIBUTED)
+    diag.Cumulate()
+    g = diag.FV().NumPy()
+    free = np.array(list(freedofs), dtype=bool)
+    inv = np.zeros_like(g)
+    inv[free] = 1.0 / g[free]
+    local_inv = local.CreateColVector()  # a local vector for the local operator
+    local_inv.FV().NumPy()[:] = inv
+    return ParallelMatrix(DiagonalMatrix(local_inv), mat.row_pardofs, mat.col_pardofs,
+                          ParallelMatrix.PARALLEL_OP.C2C)
 
 
 class KrylovInverse:
@@ -500,8 +608,11 @@ class KrylovInverse:
     ``KRYLOV_TOLERANCE`` from x = 0 (the non-free entries of b are ignored, those of x are
     0), ``Update(mat)`` takes the reassembled tangent's new diagonal."""
 
-    def __init__(self, mat, freedofs, method: str):
+    def __init__(self, mat, freedofs, method: str, preconditioner=None):
         self.freedofs, self.method = freedofs, method
+        # a Preconditioner registered on the form (bddc; MPI: "local" = Jacobi, a
+        # ParallelMatrix has no CreateSmoother); it follows AssembleLinearization
+        self.preconditioner = preconditioner
         self.Update(mat)
 
     def Update(self, mat=None) -> None:
@@ -510,7 +621,12 @@ class KrylovInverse:
         if mat is not None:
             self.mat = mat
         proj = Projector(self.freedofs, True)
-        pre = proj @ self.mat.CreateSmoother(self.freedofs)
+        if self.preconditioner is not None:
+            pre = proj @ self.preconditioner.mat
+        elif type(self.mat).__name__ == "ParallelMatrix":  # MPI: a ParallelMatrix has no CreateSmoother
+            pre = proj @ parallel_jacobi(self.mat, self.freedofs)
+        else:
+            pre = proj @ self.mat.CreateSmoother(self.freedofs)
         self.solver = getattr(krylovspace, ITERATIVE_SOLVERS[self.method])(
             self.mat, pre, tol=KRYLOV_TOLERANCE, maxiter=KRYLOV_MAXITER)
         self._op = self.solver @ proj
@@ -571,9 +687,9 @@ def as_flags(values: dict):
     return f
 
 
-def _new_inverse(mat, freedofs, inverse: str):
+def _new_inverse(mat, freedofs, inverse: str, preconditioner=None):
     if inverse in ITERATIVE_SOLVERS:
-        return KrylovInverse(mat, freedofs, inverse)
+        return KrylovInverse(mat, freedofs, inverse, preconditioner)
     if inverse == "pardiso-matching" and not matching_available():
         raise ValueError("pardiso-matching needs NGSolve's MKL pardiso wrapper "
                          "(ngsolve.solvers.mkl_pardiso) with MKL installed")
@@ -593,7 +709,8 @@ def _factorize(a, w, freedofs, inverse: str, cache, renew: bool = False,
     kept = inverse in UPDATABLE or inverse in ITERATIVE_SOLVERS  # (a new diagonal)
     inv = cache.get("inverse") if cache is not None and kept and not renew else None
     if inv is None:
-        inv = _new_inverse(a.mat, freedofs, inverse)
+        inv = _new_inverse(a.mat, freedofs, inverse,
+                           cache.get("preconditioner") if cache is not None else None)
     elif isinstance(inv, KrylovInverse):
         inv.Update(a.mat)
     else:
