@@ -17,6 +17,7 @@ nav:
   - Studies: studies.md
   - Modelling choices: modelling-choices.md
   - Stability: stability.md
+  - Parallel runs (MPI): parallel.md
   - API reference: api.md
 markdown_extensions:
   - toc:
