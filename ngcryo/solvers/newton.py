@@ -82,9 +82,9 @@ class NewtonOptions:
     a direct solver (``FALLBACK_SOLVERS``); ``"cg-bddc"`` and ``"gmres-bddc"`` the same
     with NGSolve's BDDC preconditioner registered on the block's form (no fallback in
     serial; on a distributed mesh every fallback is ``masterinverse``). On the 3D kidney
-    solid the thermal+freezing and damage tangents are mass-dominated and converge in a few tens of iterations at a
-    fraction of a factorization's time; the u--p saddle point does not (benchmarks/
-    RESULTS.md, "solvers-3d").
+    solid the thermal+freezing and damage tangents are mass-dominated and converge in a
+    few tens of iterations at a fraction of a factorization's time; the u--p saddle point
+    does not (benchmarks/RESULTS.md, "solvers-3d").
 
     ``"direct-gmres"``: the block's direct solver, but a fresh tangent, once a factorization
     of an earlier one is kept, is solved by GMRes preconditioned by that factorization
@@ -623,7 +623,7 @@ class KrylovInverse:
         proj = Projector(self.freedofs, True)
         if self.preconditioner is not None:
             pre = proj @ self.preconditioner.mat
-        elif type(self.mat).__name__ == "ParallelMatrix":  # MPI: a ParallelMatrix has no CreateSmoother
+        elif type(self.mat).__name__ == "ParallelMatrix":  # MPI: it has no CreateSmoother
             pre = proj @ parallel_jacobi(self.mat, self.freedofs)
         else:
             pre = proj @ self.mat.CreateSmoother(self.freedofs)
