@@ -95,6 +95,7 @@ FRONT_GRIDS = {
     "front-case3": [("case3, quarter", 80, 8.55, f) for f in (0.2, 0.1, 0.05)],
     "front-case4": [("case4", 40, 1.21752, f) for f in (None, 0.2, 0.1, 0.05)],
     "reference-front": [("pressure, graded, quarter", n, 34.2, 0.2) for n in (96, 192)],
+    "reference-front-256": [("pressure, graded, quarter", 256, 34.2, 0.2)],  # the check
     "reference3-front": [("case3, quarter", n, 8.55, 0.2) for n in (40, 160)],
     # Case II's meshes at 0.2 (two grids: run side by side on 2 cores)
     "reference2-front": [("case2, graded, quarter", n, 34.2, 0.2) for n in (96, 128)],
