@@ -421,8 +421,10 @@ def case4(maxh: float = L_R / 40, dt: float | None = None, end_time: float | Non
                         temperature={"outer": T_COLD}, default_dt=0.05,
                         initial={"T": material.thermal.T_m, "phi": initial_phi(dist)},
                         displacement=disp, output_times=instants, name="case4")
+    seed = {"boundaries": ".*", "thickness": 0.02 * L_R, "steepness": 80.0 / L_R,
+            "outline": _kidney_outline(L_R)}  # initial_phi(dist), for parallel.distribute_case
     return Case("case4", scene, ((-L_R / 2 * 0.999, 0.0), (L_R / 2 * 0.999, 0.0)), instants,
-                t_R, description="fixed kidney-like shape")
+                t_R, description="fixed kidney-like shape", extra={"seed": seed})
 
 
 # -- the registry ------------------------------------------------------------------------------

@@ -645,8 +645,13 @@ def default_slices(mesh) -> tuple:
 
 
 def _bounds(mesh):
-    pts = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
-    return pts.min(axis=0), pts.max(axis=0)
+    """The mesh's bounding box (lo, hi); MPI: over every rank's part (collective)."""
+    from .parallel import gmax, gmin, vertex_points
+
+    pts = vertex_points(mesh)[:, :mesh.dim]
+    lo = [gmin(mesh, float(np.min(pts[:, k], initial=np.inf))) for k in range(mesh.dim)]
+    hi = [gmax(mesh, float(np.max(pts[:, k], initial=-np.inf))) for k in range(mesh.dim)]
+    return np.array(lo), np.array(hi)
 
 
 def slice_values(sim, normal: str, at: float, n: int = 101, names=None) -> dict:
@@ -730,6 +735,13 @@ def _slice_plot(sim, path, names, title, length_ref, slices, n: int = 101) -> Pa
             ax.set_xlabel(f"$X_{a}{unit}")
             ax.set_ylabel(f"$X_{b}{unit}")
     fig.suptitle(title if title is not None else f"t = {sim.t:.6g} s")
+    from .parallel import is_root
+
+    if not is_root(sim.mesh):  # MPI: every rank sampled the planes, rank 0 writes
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return None
     return save_figure(fig, path)
 
 

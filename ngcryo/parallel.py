@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["is_parallel", "is_root", "gsum", "gmax", "gmin", "gany", "master_mask",
-           "vertex_points", "rank_folder", "barrier", "ranks", "collective", "distribute"]
+           "vertex_points", "rank_folder", "barrier", "ranks", "collective", "distribute",
+           "distribute_case", "world"]
 
 
 def _comm(mesh_or_comm):
@@ -120,7 +121,8 @@ def distribute(scene, comm=None):
     ``MPI.COMM_WORLD``): rank 0 sends its ``scene.mesh`` (Netgen's ``Distribute``; it
     keeps no elements), the others receive their parts. Every rank calls it with the same
     scene, built the same way; its coefficient functions must be defined by coordinates
-    (true of the shipped cases). With one rank, ``scene`` unchanged."""
+    (true of the shipped cases). A curved mesh (``mesh.Curve(order)``) is curved again to
+    the same order on every part. With one rank, ``scene`` unchanged."""
     import dataclasses
 
     from mpi4py import MPI
@@ -130,8 +132,56 @@ def distribute(scene, comm=None):
     comm = MPI.COMM_WORLD if comm is None else comm
     if comm.size == 1:
         return scene
+    curve = scene.mesh.GetCurveOrder()  # the same on every rank (the same serial mesh)
     if comm.rank == 0:
         mesh = Mesh(scene.mesh.ngmesh.Distribute(comm))
     else:
         mesh = Mesh(NetgenMesh.Receive(comm))
+    if curve > 1:  # a curved boundary, curved again on each part from the serial geometry
+        mesh.ngmesh.SetGeometry(scene.mesh.ngmesh.GetGeometry())
+        mesh.Curve(curve)
     return dataclasses.replace(scene, mesh=mesh)
+
+
+#: environment variables that a launcher sets in every MPI process (Open MPI, PMIx, PMI,
+#: MPICH's Hydra); without one of them :func:`world` does not import mpi4py
+_LAUNCHED = ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE", "MPI_LOCALNRANKS")
+
+
+def world():
+    """``MPI.COMM_WORLD`` of a run started by mpirun (srun, ...) on more than one rank;
+    None otherwise: not started by an MPI launcher, mpi4py not installed, or one rank.
+    Outside a launcher mpi4py is not imported, so a serial run does not initialize MPI."""
+    import importlib.util
+    import os
+
+    if not any(key in os.environ for key in _LAUNCHED):
+        return None
+    if importlib.util.find_spec("mpi4py") is None:
+        return None
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD if MPI.COMM_WORLD.size > 1 else None
+
+
+def distribute_case(case, comm=None):
+    """``case`` with its scene on the distributed mesh (:func:`distribute`). A seed layer
+    computed at the serial mesh's vertices (``case.extra["seed"]``: a scene file's or
+    :func:`ngcryo.freezing_scene`'s ``seed`` without a ``distance``, Case IV's outline) is
+    computed again on this rank's part, from the boundary facets of every rank
+    (:func:`ngcryo.seed.boundary_distance`): the same vertex values as the serial mesh's.
+    Every rank calls it with the same case. With one rank, ``case`` unchanged."""
+    import dataclasses
+
+    scene = distribute(case.scene, comm)
+    if scene is case.scene:
+        return case
+    seed = case.extra.get("seed")
+    if seed is not None:
+        from .seed import seed_layer
+
+        initial = dict(scene.initial)
+        initial["phi"] = seed_layer(scene.mesh, seed["boundaries"], seed["thickness"],
+                                    seed["steepness"], outline=seed["outline"])
+        scene = dataclasses.replace(scene, initial=initial)
+    return dataclasses.replace(case, scene=scene)

@@ -418,16 +418,24 @@ class Probe(Output):
         self.values = {k: [float(v) for v in arrays.get(k, [])] for k in self.columns}
 
     def step(self, loop, info):
-        from .output import _values
+        from .output import _evaluate, _values
+        from .parallel import is_parallel
 
         self.values["time"].append(info.time)
-        for name, v in _values(self._cfs, self._mp).items():
+        mesh = loop.sim.mesh
+        if is_parallel(mesh):  # MPI: from the rank(s) holding the point (collective)
+            values = _evaluate(self._cfs, self._mp, np.asarray(self._mp["nr"]) >= 0, mesh)
+        else:
+            values = _values(self._cfs, self._mp)
+        for name, v in values.items():
             self.values[name].append(float(v[0]))
 
     def finish(self, loop):
         from .io import write_csv
+        from .parallel import is_root
 
-        write_csv(self.path, self.values, header=self.header)
+        if is_root(loop.sim.mesh):
+            write_csv(self.path, self.values, header=self.header)
 
     def checkpoint_arrays(self):
         return {k: np.asarray(v, dtype=float) for k, v in self.values.items()}

@@ -129,7 +129,9 @@ def _facets(mesh, boundaries: str):
     if not matched:
         raise ValueError(f"boundaries = {boundaries!r} matches no boundary of the mesh; it "
                          f"has {sorted(names)}")
-    pts = np.array([v.point for v in mesh.vertices])[:, :mesh.dim]
+    from .parallel import vertex_points
+
+    pts = vertex_points(mesh)[:, :mesh.dim]
     out = []
     for el in mesh.Boundaries(boundaries).Elements():
         nrs = [v.nr for v in el.vertices]
@@ -155,6 +157,9 @@ def boundary_distance(mesh: Mesh, boundaries: str = ".*",
             curved outline, which the mesh's straight facets cut as chords), in 3D an
             (m, 3, 3) array of triangles. ``boundaries`` is then not used.
 
+    On a distributed mesh (MPI) the facets are gathered from every rank, so each rank's
+    vertices get the distances of the serial mesh; every rank must call it (collective).
+
     Returns:
         An order-1 H1 GridFunction whose vertex values are the exact Euclidean distances to
         the facets (or the outline); linear in between. On a curved mesh (``mesh.Curve``)
@@ -166,8 +171,10 @@ def boundary_distance(mesh: Mesh, boundaries: str = ".*",
     Raises:
         ValueError: naming ``boundaries`` and the mesh's boundary names if it matches none.
     """
+    from .parallel import is_parallel, vertex_points
+
     dim = mesh.dim
-    pts = np.array([v.point for v in mesh.vertices])[:, :dim]
+    pts = vertex_points(mesh)[:, :dim]
     if outline is not None:
         outline = np.asarray(outline, dtype=float)
         if dim == 2 and outline.ndim == 2 and outline.shape[1] == 2:
@@ -179,14 +186,17 @@ def boundary_distance(mesh: Mesh, boundaries: str = ".*",
                              + ("(n, 2) polygon points" if dim == 2 else "(m, 3, 3) triangles"))
     else:
         facets = _facets(mesh, boundaries)
+        if is_parallel(mesh):  # MPI: every rank's part of the boundary (rank 0 has none)
+            facets = np.concatenate(
+                [f for f in mesh.comm.mpi4py.allgather(facets) if len(f)] or [facets])
         if dim == 2:
             dist = _segment_distance(pts, facets[:, 0], facets[:, 1])
         else:
             dist = _triangle_distance(pts, facets)
     V = H1(mesh, order=1)
     gf = GridFunction(V)
-    for vnr, value in enumerate(dist):  # P1 vertex dofs are nodal values
-        gf.vec[V.GetDofNrs(NodeId(VERTEX, vnr))[0]] = value
+    dofs = [V.GetDofNrs(NodeId(VERTEX, vnr))[0] for vnr in range(len(dist))]
+    gf.vec.FV().NumPy()[dofs] = dist  # P1 vertex dofs are nodal values (MPI: this rank's)
     return gf
 
 

@@ -467,6 +467,10 @@ def build_case(*, mesh, material, physics, end_time, dt, temperature, convection
         raise ValueError(where(" ".join(str(err).split()))) from err
     extra = {**(extra or {}), "lines": dict(lines or {}), "probes": dict(probes or {}),
              "vtk_times": vtk_times, "slices": slices}
+    if seed is not None and seed["distance"] is None:  # vertex values of this mesh: rebuilt
+        extra["seed"] = {k: seed[k] for k in ("boundaries", "thickness", "steepness",
+                                              "outline")}  # on a distributed one
+
     return Case(name, scene, line if line is not None else _default_line(mesh),
                 tuple(output_times), t_R, probe=probe, description=description,
                 extra=extra)
