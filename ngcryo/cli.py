@@ -6,6 +6,12 @@ that stopped (SimulationError), 128 + the signal number for a run stopped by SIG
 SIGTERM (143) after writing its checkpoint -- the message says how to resume it. Messages
 go through the ``ngcryo`` logger to stderr (``-q``: warnings only, ``-v``: every step);
 stdout carries the result only: the short report, or the JSON summary with ``--json``.
+
+Under ``mpirun -n N`` (N > 1, mpi4py installed: :func:`ngcryo.parallel.world`) ``run``
+distributes the case's mesh over the ranks (:func:`ngcryo.parallel.distribute_case`);
+every rank parses and checks the same input and returns the same exit status, and only
+rank 0 prints (messages, errors, the report). ``converge``, ``validate`` and ``study``
+refuse to run under MPI (exit 2).
 """
 
 from __future__ import annotations
@@ -186,13 +192,29 @@ def _parser() -> argparse.ArgumentParser:
 
 
 _HANDLER = None
+#: MPI.COMM_WORLD under mpirun with more than one rank, else None (set by :func:`main`)
+_WORLD = None
+
+
+def _root() -> bool:
+    """Whether this process prints: always in serial, rank 0 under MPI."""
+    return _WORLD is None or _WORLD.rank == 0
+
+
+def _error(message: str) -> None:
+    """``message`` on stderr (rank 0 only under MPI)."""
+    if _root():
+        print(message, file=sys.stderr)
 
 
 def _configure_logging(args) -> None:
-    """The ``ngcryo`` logger to stderr: INFO by default, WARNING with -q, DEBUG with -v."""
+    """The ``ngcryo`` logger to stderr: INFO by default, WARNING with -q, DEBUG with -v;
+    under MPI silent on every rank but 0."""
     global _HANDLER
     level = (logging.WARNING if getattr(args, "quiet", False) else
              logging.DEBUG if getattr(args, "verbose", False) else logging.INFO)
+    if not _root():
+        level = logging.CRITICAL + 1
     if _HANDLER is not None:
         log.removeHandler(_HANDLER)
     _HANDLER = logging.StreamHandler(sys.stderr)
@@ -202,14 +224,29 @@ def _configure_logging(args) -> None:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    global _WORLD
+    from .parallel import world
+
+    _WORLD = world()
+    if _root():
+        args = _parser().parse_args(argv)
+    else:  # the same parse, its usage, error or --help on rank 0 only
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()), \
+                contextlib.redirect_stderr(io.StringIO()):
+            args = _parser().parse_args(argv)
     _configure_logging(args)
     from .errors import SimulationError
     from .validation.runner import VALIDATIONS, run_validation
 
     if args.command == "list":
-        return _list(args, VALIDATIONS)
+        return _list(args, VALIDATIONS) if _root() else 0
     try:
+        if _WORLD is not None and args.command != "run":
+            raise ValueError(f"ngcryo {args.command}: not parallel; run it without mpirun "
+                             "(under mpirun only ngcryo run distributes its mesh)")
         if args.command == "run":
             return _run(args)
         if args.command == "study":
@@ -226,10 +263,10 @@ def main(argv=None) -> int:
         if args.json:
             print(json.dumps(summaries, indent=2))
     except ValueError as err:  # bad input: one line naming the parameter, exit status 2
-        print("ngcryo: error: " + " ".join(str(err).split()), file=sys.stderr)
+        _error("ngcryo: error: " + " ".join(str(err).split()))
         return 2
     except SimulationError as err:
-        print(f"ngcryo: the run stopped: {err}", file=sys.stderr)
+        _error(f"ngcryo: the run stopped: {err}")
         return 1
     return 0
 
@@ -266,7 +303,10 @@ def _resumed_options(args, given: dict) -> dict:
     if args.out is not None and Path(args.out).resolve() != Path(args.resume).resolve():
         raise ValueError(f"--out {args.out!r} differs from --resume {args.resume!r}: a run "
                          "resumes in its own folder (omit --out)")
-    meta = checkpoint.read_metadata(Path(args.resume) / CHECKPOINT_FOLDER)
+    folder = Path(args.resume) / CHECKPOINT_FOLDER
+    if _WORLD is not None:  # MPI: per-rank checkpoints; all read rank 0's options
+        folder = folder / "rank000"
+    meta = checkpoint.read_metadata(folder)
     stored = dict(meta.get("extra", {}).get("run") or {})
     if stored.get("case") != args.case:
         raise ValueError(f"--resume {args.resume!r}: the checkpoint is of "
@@ -421,18 +461,25 @@ def _run(args) -> int:
                          history_energy=options.get("history_energy"),
                          grading=options.get("grading"), quarter=options.get("quarter"),
                          **steps)
+    if _WORLD is not None:  # the scene was checked on the whole mesh by every rank
+        from .parallel import distribute_case
+
+        case = distribute_case(case, _WORLD)
     wall = args.checkpoint_wall
+    quiet = args.no_progress or args.quiet or not _root()
     try:
         summary = run_case(case, out, overwrite=args.overwrite, resume=args.resume is not None,
-                           progress=False if args.no_progress or args.quiet else None,
+                           progress=False if quiet else None,
                            checkpoint_every=args.checkpoint_every, checkpoint_wall=wall,
                            options=options)
     except RunInterrupted as stop:
-        print(f"ngcryo: {stop.signal_name}: stopped at t = {stop.time:.6g} s (step "
+        _error(f"ngcryo: {stop.signal_name}: stopped at t = {stop.time:.6g} s (step "
               f"{stop.step}); checkpoint in {str(stop.checkpoint)!r}, outputs so far in "
               f"{str(stop.out)!r}.\nngcryo: resume with: ngcryo run {args.case} --resume "
-              f"{shlex.quote(str(out))}", file=sys.stderr)
+              f"{shlex.quote(str(out))}")
         return stop.exit_status
+    if not _root():
+        return 0
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
