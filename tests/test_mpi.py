@@ -4,7 +4,11 @@ Runs ``mpirun -n 3 python tests/mpi_case1.py`` (``case1(n=16, end_time=0.2)``, t
 graded quarter, 11 steps) against the same case run serially in this process: the same
 steps, the same Newton iterations per block, max d and the fields at 81 points equal to
 round-off. A per-rank checkpoint resumes on the same number of ranks and is refused,
-on every rank, on another. Needs the ``mpi`` extra (``pip install -e '.[test,mpi]'``:
+on every rank, on another. The CLI: the 3D ``cryovial`` scene (282 curved tetrahedra,
+all four fields, a seed layer on the wall and bottom) to 0.25 s by
+``mpirun -n 3 python -m ngcryo run`` equals the serial ``ngcryo run`` (summary.json,
+series.csv, the probe and the profile); bad input exits 2 on every rank with one line
+from rank 0. Needs the ``mpi`` extra (``pip install -e '.[test,mpi]'``:
 mpi4py and the Open MPI wheel); skipped without it.
 """
 
@@ -43,16 +47,25 @@ pytestmark = [
 RTOL = 1e-10
 
 
+#: the environment of the runs: root allowed, one thread per rank, and oversubscribed
+#: ranks (more ranks than cores) yield instead of spinning
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+           OMPI_MCA_mpi_yield_when_idle="1")
+
+
+def _run(cmd, timeout: float = 300.0, status: int = 0) -> subprocess.CompletedProcess:
+    """``cmd`` in ENV; fails with its output unless it exits with ``status``."""
+    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == status, (f"{' '.join(cmd)} exited with {proc.returncode}:\n"
+                                       f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
 def _mpi(ranks: int, *args: str, timeout: float = 300.0) -> None:
     """``mpirun -n ranks python tests/mpi_case1.py args``; fails with its output."""
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               # oversubscribed ranks (more ranks than cores) yield instead of spinning
-               OMPI_MCA_mpi_yield_when_idle="1")
-    cmd = [MPIRUN, "--oversubscribe", "-n", str(ranks), sys.executable, str(DRIVER), *args]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, (f"{' '.join(cmd)} exited with {proc.returncode}:\n"
-                                  f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    _run([MPIRUN, "--oversubscribe", "-n", str(ranks), sys.executable, str(DRIVER), *args],
+         timeout)
 
 
 def _driver():
@@ -109,3 +122,61 @@ def test_checkpoint_refused_on_other_ranks(runs, tmp_path):
         assert message is not None, f"rank {rank} loaded a 3-rank checkpoint on 2 ranks"
         assert f"rank{rank:03d}' was written by 3 MPI rank(s), this run has 2" in message
         assert "resume on 3 rank(s)" in message
+
+
+#: the 3D CLI run: ``ngcryo run cryovial`` to 0.25 s (10 steps)
+CLI_RUN = ("run", "cryovial", "--end-time", "0.25", "--no-progress")
+#: its tolerance against the serial run, relative (measured: 1.1e-14 on the series' max d,
+#: 6e-15 on summary.json's d_max)
+CLI_RTOL = 1e-8
+
+
+def _table(path: Path) -> dict:
+    """A CSV of ngcryo's (comment lines, then a header) as name -> float array."""
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    names = lines[0].split(",")
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    return {n: rows[:, k] for k, n in enumerate(names)}
+
+
+@pytest.fixture(scope="module")
+def cli_runs(tmp_path_factory):
+    """(serial output folder, 3-rank output folder, the 3-rank run's stdout)."""
+    tmp = tmp_path_factory.mktemp("mpi-cli")
+    proc = _run([MPIRUN, "--oversubscribe", "-n", "3", sys.executable, "-m", "ngcryo",
+                 *CLI_RUN, "--out", str(tmp / "mpi3")])
+    _run([sys.executable, "-m", "ngcryo", *CLI_RUN, "--out", str(tmp / "serial")])
+    return tmp / "serial", tmp / "mpi3", proc.stdout
+
+
+def test_cli_three_ranks_equal_serial_3d(cli_runs):
+    serial, parallel, stdout = cli_runs
+    assert stdout.count("complete at t = 0.25 s in 10 steps") == 1  # rank 0's report only
+    s = json.loads((serial / "summary.json").read_text())
+    p = json.loads((parallel / "summary.json").read_text())
+    assert p["dim"] == s["dim"] == 3 and p["elements"] == s["elements"] == 282
+    for key in ("steps", "substeps", "passes", "retries", "newton_iterations", "status"):
+        assert p[key] == s[key], key
+    assert s["steps"] == 10 and s["d_max"] > 0.01
+    for key in ("d_max", "T_min", "T_max", "phi_min", "psi_el_max", "crack_energy",
+                "elastic_energy", "frozen_fraction"):
+        assert p[key] == pytest.approx(s[key], rel=CLI_RTOL), key
+    assert sorted(q.name for q in (parallel / "checkpoint").iterdir()) == [
+        "rank000", "rank001", "rank002"]
+    for name in ("series.csv", "probe.csv", "profiles.csv"):
+        st, pt = _table(serial / name), _table(parallel / name)
+        assert set(st) == set(pt), name
+        for column, values in st.items():
+            assert pt[column].shape == values.shape, (name, column)
+            scale = max(float(np.max(np.abs(values))), 1e-300)
+            assert np.max(np.abs(pt[column] - values)) <= CLI_RTOL * scale, (name, column)
+
+
+def test_cli_bad_input_under_mpi(tmp_path):
+    proc = _run([MPIRUN, "--oversubscribe", "-n", "3", sys.executable, "-m", "ngcryo",
+                 "run", "cryovial", "--dt", "-1", "--out", str(tmp_path / "out")],
+                timeout=120, status=2)
+    errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("ngcryo")]
+    assert errors == ["ngcryo: error: cryovial.toml: Scene.dt = -1.0: must be a finite "
+                      "number > 0"], proc.stderr
+    assert not (tmp_path / "out").exists()
