@@ -12,7 +12,9 @@ from ngcryo.solvers.block import _integrals
 
 
 def _store(*ndofs):
-    return SimpleNamespace(spaces={f"s{k}": SimpleNamespace(ndof=n) for k, n in enumerate(ndofs)})
+    """A field store on a serial mesh (no MPI communicator) with spaces of ``ndofs``."""
+    return SimpleNamespace(mesh=SimpleNamespace(comm=None),
+                           spaces={f"s{k}": SimpleNamespace(ndof=n) for k, n in enumerate(ndofs)})
 
 
 @pytest.mark.parametrize("mode", ["fast", "real", "none"])
