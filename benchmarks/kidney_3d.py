@@ -84,16 +84,16 @@ def run_one(maxh: float, end_time: float | None, threads: int, folder: Path,
     import ngsolve
 
     from ngcryo.case_runner import run_case
-    from ngcryo.scene_file import load_scene, shipped_scenes
+    from ngcryo.scene_file import _with_linear_solvers, load_scene, shipped_scenes
 
     ngsolve.SetNumThreads(threads)
     case = load_scene(shipped_scenes()["kidney"], mesh_size=maxh, end_time=end_time)
-    if mechanics is not None:
-        by_field = dict(case.scene.newton_by_field)
-        by_field["mechanics"] = dataclasses.replace(by_field["mechanics"],
-                                                    linear_solver=mechanics)
-        case = dataclasses.replace(case, scene=dataclasses.replace(
-            case.scene, newton_by_field=by_field))
+    if mechanics is not None:  # as a scene file's solver.linear_solver.mechanics
+        def fail(entry, value, allowed):
+            raise ValueError(f"{entry} = {value!r}: {allowed}")
+
+        case = dataclasses.replace(case, scene=_with_linear_solvers(
+            case.scene, {"mechanics": mechanics}, fail))
     resume = (folder / "checkpoint").is_dir()
     segments_file = folder / "segments.json"
     if not resume:

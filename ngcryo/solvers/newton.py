@@ -653,9 +653,9 @@ class LaggedInverse:
     """A fresh tangent ``mat`` solved by GMRes preconditioned from the right by ``kept``,
     the factorization of an earlier tangent of the same block (NewtonOptions.linear_solver
     ``"direct-gmres"``): GMRes on ``mat kept`` minimizes the true residual, which a left
-    preconditioner would weigh by the factorization (on the 3D u--p tangent, whose
-    pressure rows are ~1e-8 of the force rows, a left-preconditioned solve at 1e-6 left
-    a true residual 70 times the right-hand side). To ``LAGGED_TOLERANCE`` in at most
+    preconditioner would weigh by the factorization (the 3D u--p tangent's pressure rows
+    are orders of magnitude smaller than its force rows, so a small preconditioned residual
+    need not be a small true one). To ``LAGGED_TOLERANCE`` in at most
     ``LAGGED_MAXITER`` iterations; used like a factorization: ``x.data = inv * b`` (free
     dofs only)."""
 
